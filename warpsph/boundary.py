@@ -1,0 +1,59 @@
+"""Wall and obstacle sampling with boundary particles (Akinci et al. 2012).
+
+Walls are sampled on the fluid's lattice, ``layers = ceil(h/dx)`` particles thick, corners included, so that every
+fluid particle near a wall sees a full lattice of fluid and wall particles. Akinci's volume V_b = 1 / sum_k W_bk is,
+for a boundary particle whose neighbourhood is a full lattice, the lattice volume V0 = 1 / sum_lattice W; each wall
+particle is given V0, so a resting fluid lattice sums to rho0 next to every wall and in every corner (tested).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _axis_coordinates(lo: float, hi: float, spacing: float) -> np.ndarray:
+    """Cell centres of a lattice filling [lo, hi] with spacing as close to ``spacing`` as fits a whole number."""
+    n = max(1, int(round((hi - lo) / spacing)))
+    d = (hi - lo) / n
+    return lo + (np.arange(n) + 0.5) * d
+
+
+def wall_layers(support_radius: float, spacing: float) -> int:
+    return max(1, int(math.ceil(support_radius / spacing - 1e-6)))
+
+
+def sample_tank(lower, upper, spacing: float, layers: int, dim: int) -> np.ndarray:
+    """Particles of a closed box of walls around the region [lower, upper] (dim entries each), as (Nb, 3) m."""
+    axes = []
+    for a in range(dim):
+        outside_lo = lower[a] - (np.arange(layers) + 0.5) * spacing
+        outside_hi = upper[a] + (np.arange(layers) + 0.5) * spacing
+        inside = _axis_coordinates(lower[a], upper[a], spacing)
+        axes.append((np.concatenate([outside_lo[::-1], inside, outside_hi]), len(inside), layers))
+    grids = np.meshgrid(*[c for c, _, _ in axes], indexing="ij")
+    pts = np.stack([g.ravel() for g in grids], axis=1)
+    interior = np.ones(len(pts), dtype=bool)
+    for a in range(dim):
+        interior &= (pts[:, a] > lower[a]) & (pts[:, a] < upper[a])
+    pts = pts[~interior]
+    return _to_vec3(pts, dim)
+
+
+def sample_solid_box(lower, upper, spacing: float, layers: int, dim: int) -> np.ndarray:
+    """Particles filling the solid box [lower, upper], keeping only a shell ``layers`` particles deep, as (Nb, 3) m."""
+    coords = [_axis_coordinates(lower[a], upper[a], spacing) for a in range(dim)]
+    grids = np.meshgrid(*coords, indexing="ij")
+    pts = np.stack([g.ravel() for g in grids], axis=1)
+    depth = np.full(len(pts), np.inf)
+    for a in range(dim):
+        depth = np.minimum(depth, np.minimum(pts[:, a] - lower[a], upper[a] - pts[:, a]))
+    pts = pts[depth < layers * spacing]
+    return _to_vec3(pts, dim)
+
+
+def _to_vec3(pts: np.ndarray, dim: int) -> np.ndarray:
+    out = np.zeros((len(pts), 3), dtype=np.float64)
+    out[:, :dim] = pts
+    return out

@@ -1,0 +1,409 @@
+"""SPH smoothing kernels as Warp functions, in 2D and 3D.
+
+Conventions
+-----------
+* ``h`` is the kernel **support radius**: every kernel here is exactly zero for
+  ``r >= h``.  The corresponding *smoothing length* (the ``h`` of Monaghan 1992 and
+  of most SPH textbooks, whose kernels extend to ``2 h``) is ``h / 2``.
+* SI units throughout: ``r`` and ``h`` in m, kernel values in 1/m^dim, gradients in
+  1/m^(dim+1), Laplacians in 1/m^(dim+2).
+* Points are ``wp.vec3`` in both 2D and 3D; in 2D the z component is zero.  The
+  dimension only enters through the normalisation constant, which is chosen so that
+  the kernel integrates to one over the plane (2D) or over space (3D).
+* Gradients are taken with respect to ``x_i`` of ``W(|x_i - x_j|)``, i.e. they are
+  evaluated at ``x = x_i - x_j`` with ``r = |x|``; they return the zero vector for
+  ``r >= h`` and for the self pair ``r < 1e-9 h``.
+
+Kernels (``q = r / h`` in [0, 1])
+---------------------------------
+``"mueller2003"`` -- Müller, Charypar & Gross (2003):
+
+* value, Poly6:  ``W = K (h^2 - r^2)^3``
+  3D: ``4 pi K int_0^h (h^2-r^2)^3 r^2 dr = 4 pi K (16/315) h^9 = 1``  -> ``K = 315/(64 pi h^9)``
+  2D: ``2 pi K int_0^h (h^2-r^2)^3 r dr = 2 pi K h^8 / 8 = 1``          -> ``K = 4/(pi h^8)``
+* gradient, Spiky: ``W_s = K_s (h - r)^3``, ``grad W_s = -3 K_s (h - r)^2 x / r``
+  3D: ``4 pi K_s int_0^h (h-r)^3 r^2 dr = 4 pi K_s h^6 / 60 = 1``  -> ``K_s = 15/(pi h^6)``
+  2D: ``2 pi K_s int_0^h (h-r)^3 r dr = 2 pi K_s h^5 / 20 = 1``   -> ``K_s = 10/(pi h^5)``
+* Laplacian, viscosity kernel: ``lap W_v = K_v (h - r)``.  Normalised by the moment
+  condition ``int r^2 lap W dV = int W lap(r^2) dV = 2 dim`` (valid for any unit-mass
+  kernel that vanishes smoothly enough at ``r = h``):
+  3D: ``4 pi K_v int_0^h (h-r) r^4 dr = 4 pi K_v h^6 / 30 = 6``  -> ``K_v = 45/(pi h^6)``
+  2D: ``2 pi K_v int_0^h (h-r) r^3 dr = 2 pi K_v h^5 / 20 = 4``  -> ``K_v = 40/(pi h^5)``
+
+``"cubic"`` -- Monaghan (1992) M4 cubic B-spline, rescaled to support ``h``:
+``W = k (6 q^3 - 6 q^2 + 1)`` for ``q <= 1/2``, ``W = 2 k (1 - q)^3`` for ``1/2 < q <= 1``.
+The radial moments ``int_0^1 f(q) q^(d-1) dq`` are 1/32 (d = 3) and 7/80 (d = 2), so
+3D: ``k = 1 / (4 pi h^3 / 32) = 8/(pi h^3)``, 2D: ``k = 1 / (2 pi h^2 * 7/80) = 40/(7 pi h^2)``.
+``dW/dr = (k/h) (18 q^2 - 12 q)`` for ``q <= 1/2`` and ``-(6 k/h) (1 - q)^2`` beyond.
+
+``"wendland_c2"`` -- Wendland (1995) C2 function, normalisations as in Dehnen & Aly (2012):
+``W = k (1 - q)^4 (1 + 4 q)``; ``int_0^1 f q^2 dq = 2/21``, ``int_0^1 f q dq = 1/14``, so
+3D: ``k = 21/(2 pi h^3)``, 2D: ``k = 7/(pi h^2)``.
+``dW/dr = -20 (k/h) q (1 - q)^3``, hence ``grad W = -20 k (1 - q)^3 x / h^2``.
+
+All constants above were also checked numerically (tests/test_kernels.py); none of the
+constants in the original specification needed correcting.
+
+References
+----------
+* M. Müller, D. Charypar, M. Gross, "Particle-based fluid simulation for interactive
+  applications", Proc. ACM SIGGRAPH/Eurographics Symposium on Computer Animation (2003).
+* J. J. Monaghan, "Smoothed particle hydrodynamics", Annual Review of Astronomy and
+  Astrophysics 30, 543-574 (1992).
+* H. Wendland, "Piecewise polynomial, positive definite and compactly supported radial
+  functions of minimal degree", Advances in Computational Mathematics 4, 389-396 (1995).
+* W. Dehnen, H. Aly, "Improving convergence in smoothed particle hydrodynamics
+  simulations without pairing instability", MNRAS 425, 1068-1082 (2012).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+__all__ = [
+    "KERNEL_NAMES",
+    "KernelFunctions",
+    "kernel_functions",
+    "lattice_kernel_sum",
+    "poly6_w_2d",
+    "poly6_w_3d",
+    "spiky_w_2d",
+    "spiky_w_3d",
+    "spiky_grad_w_2d",
+    "spiky_grad_w_3d",
+    "viscosity_lap_w_2d",
+    "viscosity_lap_w_3d",
+    "cubic_w_2d",
+    "cubic_w_3d",
+    "cubic_grad_w_2d",
+    "cubic_grad_w_3d",
+    "wendland_c2_w_2d",
+    "wendland_c2_w_3d",
+    "wendland_c2_grad_w_2d",
+    "wendland_c2_grad_w_3d",
+]
+
+KERNEL_NAMES = ("mueller2003", "cubic", "wendland_c2")
+DIMS = (2, 3)
+
+# Dimensionless normalisation prefactors (multiply by h^-n as noted).
+_POLY6_3D = wp.constant(315.0 / (64.0 * math.pi))  # / h^9
+_POLY6_2D = wp.constant(4.0 / math.pi)  # / h^8
+_SPIKY_3D = wp.constant(15.0 / math.pi)  # / h^6
+_SPIKY_2D = wp.constant(10.0 / math.pi)  # / h^5
+_VISC_3D = wp.constant(45.0 / math.pi)  # / h^6
+_VISC_2D = wp.constant(40.0 / math.pi)  # / h^5
+_CUBIC_3D = wp.constant(8.0 / math.pi)  # / h^3
+_CUBIC_2D = wp.constant(40.0 / (7.0 * math.pi))  # / h^2
+_WENDLAND_3D = wp.constant(21.0 / (2.0 * math.pi))  # / h^3
+_WENDLAND_2D = wp.constant(7.0 / math.pi)  # / h^2
+
+# Self-pair threshold for gradients, relative to h.
+_SELF_EPS = wp.constant(1.0e-9)
+
+
+# --------------------------------------------------------------------------------------
+# Müller et al. 2003: Poly6 value
+# --------------------------------------------------------------------------------------
+@wp.func
+def poly6_w_3d(r: float, h: float) -> float:
+    """Poly6 kernel value, 3D: 315/(64 pi h^9) (h^2 - r^2)^3."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    d = h2 - r * r
+    return _POLY6_3D / (h2 * h2 * h2 * h2 * h) * d * d * d
+
+
+@wp.func
+def poly6_w_2d(r: float, h: float) -> float:
+    """Poly6 kernel value, 2D: 4/(pi h^8) (h^2 - r^2)^3."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    d = h2 - r * r
+    return _POLY6_2D / (h2 * h2 * h2 * h2) * d * d * d
+
+
+# --------------------------------------------------------------------------------------
+# Müller et al. 2003: Spiky value and gradient
+# --------------------------------------------------------------------------------------
+@wp.func
+def spiky_w_3d(r: float, h: float) -> float:
+    """Spiky kernel value, 3D: 15/(pi h^6) (h - r)^3."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    d = h - r
+    return _SPIKY_3D / (h2 * h2 * h2) * d * d * d
+
+
+@wp.func
+def spiky_w_2d(r: float, h: float) -> float:
+    """Spiky kernel value, 2D: 10/(pi h^5) (h - r)^3."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    d = h - r
+    return _SPIKY_2D / (h2 * h2 * h) * d * d * d
+
+
+@wp.func
+def spiky_grad_w_3d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Spiky kernel gradient, 3D: -3 * 15/(pi h^6) (h - r)^2 x / r."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    h2 = h * h
+    d = h - r
+    return x * (float(-3.0) * _SPIKY_3D / (h2 * h2 * h2) * d * d / r)
+
+
+@wp.func
+def spiky_grad_w_2d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Spiky kernel gradient, 2D: -3 * 10/(pi h^5) (h - r)^2 x / r."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    h2 = h * h
+    d = h - r
+    return x * (float(-3.0) * _SPIKY_2D / (h2 * h2 * h) * d * d / r)
+
+
+# --------------------------------------------------------------------------------------
+# Müller et al. 2003: viscosity kernel Laplacian
+# --------------------------------------------------------------------------------------
+@wp.func
+def viscosity_lap_w_3d(r: float, h: float) -> float:
+    """Viscosity kernel Laplacian, 3D: 45/(pi h^6) (h - r)."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    return _VISC_3D / (h2 * h2 * h2) * (h - r)
+
+
+@wp.func
+def viscosity_lap_w_2d(r: float, h: float) -> float:
+    """Viscosity kernel Laplacian, 2D: 40/(pi h^5) (h - r)."""
+    if r >= h:
+        return float(0.0)
+    h2 = h * h
+    return _VISC_2D / (h2 * h2 * h) * (h - r)
+
+
+# --------------------------------------------------------------------------------------
+# Cubic spline (Monaghan 1992, M4), support h
+# --------------------------------------------------------------------------------------
+@wp.func
+def _cubic_shape(q: float) -> float:
+    # 6q^3 - 6q^2 + 1 on [0, 1/2], 2 (1-q)^3 on (1/2, 1], 0 beyond.
+    if q >= float(1.0):
+        return float(0.0)
+    if q <= float(0.5):
+        return float(6.0) * q * q * (q - float(1.0)) + float(1.0)
+    s = float(1.0) - q
+    return float(2.0) * s * s * s
+
+
+@wp.func
+def _cubic_dshape(q: float) -> float:
+    # d/dq of _cubic_shape
+    if q >= float(1.0):
+        return float(0.0)
+    if q <= float(0.5):
+        return q * (float(18.0) * q - float(12.0))
+    s = float(1.0) - q
+    return float(-6.0) * s * s
+
+
+@wp.func
+def cubic_w_3d(r: float, h: float) -> float:
+    """Cubic spline value, 3D, k = 8/(pi h^3)."""
+    if r >= h:
+        return float(0.0)
+    return _CUBIC_3D / (h * h * h) * _cubic_shape(r / h)
+
+
+@wp.func
+def cubic_w_2d(r: float, h: float) -> float:
+    """Cubic spline value, 2D, k = 40/(7 pi h^2)."""
+    if r >= h:
+        return float(0.0)
+    return _CUBIC_2D / (h * h) * _cubic_shape(r / h)
+
+
+@wp.func
+def cubic_grad_w_3d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Cubic spline gradient, 3D: (k/h) f'(q) x / r."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    h2 = h * h
+    return x * (_CUBIC_3D / (h2 * h2) * _cubic_dshape(r / h) / r)
+
+
+@wp.func
+def cubic_grad_w_2d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Cubic spline gradient, 2D: (k/h) f'(q) x / r."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    return x * (_CUBIC_2D / (h * h * h) * _cubic_dshape(r / h) / r)
+
+
+# --------------------------------------------------------------------------------------
+# Wendland C2 (Wendland 1995; normalisation Dehnen & Aly 2012), support h
+# --------------------------------------------------------------------------------------
+@wp.func
+def wendland_c2_w_3d(r: float, h: float) -> float:
+    """Wendland C2 value, 3D: 21/(2 pi h^3) (1-q)^4 (1+4q)."""
+    if r >= h:
+        return float(0.0)
+    q = r / h
+    s = float(1.0) - q
+    s2 = s * s
+    return _WENDLAND_3D / (h * h * h) * s2 * s2 * (float(1.0) + float(4.0) * q)
+
+
+@wp.func
+def wendland_c2_w_2d(r: float, h: float) -> float:
+    """Wendland C2 value, 2D: 7/(pi h^2) (1-q)^4 (1+4q)."""
+    if r >= h:
+        return float(0.0)
+    q = r / h
+    s = float(1.0) - q
+    s2 = s * s
+    return _WENDLAND_2D / (h * h) * s2 * s2 * (float(1.0) + float(4.0) * q)
+
+
+@wp.func
+def wendland_c2_grad_w_3d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Wendland C2 gradient, 3D: -20 k (1-q)^3 x / h^2."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    s = float(1.0) - r / h
+    h2 = h * h
+    return x * (float(-20.0) * _WENDLAND_3D / (h2 * h2 * h) * s * s * s)
+
+
+@wp.func
+def wendland_c2_grad_w_2d(x: wp.vec3, r: float, h: float) -> wp.vec3:
+    """Wendland C2 gradient, 2D: -20 k (1-q)^3 x / h^2."""
+    if r >= h or r < _SELF_EPS * h:
+        return wp.vec3(0.0, 0.0, 0.0)
+    s = float(1.0) - r / h
+    h2 = h * h
+    return x * (float(-20.0) * _WENDLAND_2D / (h2 * h2) * s * s * s)
+
+
+# --------------------------------------------------------------------------------------
+# Public selection interface
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KernelFunctions:
+    """The Warp functions of one kernel family in one dimension.
+
+    Attributes:
+        name: kernel name, one of :data:`KERNEL_NAMES`.
+        dim: spatial dimension, 2 or 3.
+        w: ``w(r: float, h: float) -> float``, kernel value in 1/m^dim; 0 for ``r >= h``.
+        grad_w: ``grad_w(x: wp.vec3, r: float, h: float) -> wp.vec3``, gradient with
+            respect to ``x_i`` of ``W(|x_i - x_j|)`` with ``x = x_i - x_j``, ``r = |x|``,
+            in 1/m^(dim+1); zero vector for ``r >= h`` and for ``r < 1e-9 h``.
+            For ``"mueller2003"`` this is the Spiky gradient.
+        lap_w: ``lap_w(r: float, h: float) -> float``, Laplacian kernel in 1/m^(dim+2)
+            (``"mueller2003"``: viscosity kernel); ``None`` for the other kernels.
+    """
+
+    name: str
+    dim: int
+    w: "wp.func"
+    grad_w: "wp.func"
+    lap_w: "wp.func | None"
+
+
+_TABLE = {
+    ("mueller2003", 2): KernelFunctions("mueller2003", 2, poly6_w_2d, spiky_grad_w_2d, viscosity_lap_w_2d),
+    ("mueller2003", 3): KernelFunctions("mueller2003", 3, poly6_w_3d, spiky_grad_w_3d, viscosity_lap_w_3d),
+    ("cubic", 2): KernelFunctions("cubic", 2, cubic_w_2d, cubic_grad_w_2d, None),
+    ("cubic", 3): KernelFunctions("cubic", 3, cubic_w_3d, cubic_grad_w_3d, None),
+    ("wendland_c2", 2): KernelFunctions("wendland_c2", 2, wendland_c2_w_2d, wendland_c2_grad_w_2d, None),
+    ("wendland_c2", 3): KernelFunctions("wendland_c2", 3, wendland_c2_w_3d, wendland_c2_grad_w_3d, None),
+}
+
+
+def _check_name_dim(name, dim) -> tuple[str, int]:
+    if not isinstance(name, str) or name not in KERNEL_NAMES:
+        raise ValueError(f"kernel must be one of {KERNEL_NAMES}, got {name!r}")
+    if isinstance(dim, (bool, np.bool_)) or not isinstance(dim, (int, np.integer)) or int(dim) not in DIMS:
+        raise ValueError(f"dim must be one of {DIMS}, got {dim!r}")
+    return name, int(dim)
+
+
+def kernel_functions(name: str, dim: int) -> KernelFunctions:
+    """Return the :class:`KernelFunctions` of kernel ``name`` in dimension ``dim``.
+
+    Raises:
+        ValueError: if ``name`` is not in :data:`KERNEL_NAMES` (message names ``kernel``)
+            or ``dim`` is not 2 or 3 (message names ``dim``).
+    """
+    name, dim = _check_name_dim(name, dim)
+    return _TABLE[(name, dim)]
+
+
+# --------------------------------------------------------------------------------------
+# Host helper: kernel sum over an infinite lattice
+# --------------------------------------------------------------------------------------
+def _make_lattice_row_sum_kernel(w_func, dim: int):
+    """Warp kernel: thread t sums W over one row (along the last lattice axis) of the
+    (2n+1)^dim lattice of offsets in [-n, n]^dim, accumulating in float64."""
+
+    @wp.kernel(enable_backward=False)
+    def lattice_row_sum(n: int, spacing: float, h: float, out: wp.array(dtype=wp.float64)):
+        t = wp.tid()
+        m = 2 * n + 1
+        x = float(0.0)
+        y = float(0.0)
+        if wp.static(dim == 3):
+            x = float(t // m - n) * spacing
+            y = float(t % m - n) * spacing
+        else:
+            x = float(t - n) * spacing
+        acc = wp.float64(0.0)
+        for k in range(m):
+            c = float(k - n) * spacing
+            p = wp.vec3(0.0, 0.0, 0.0)
+            if wp.static(dim == 3):
+                p = wp.vec3(x, y, c)
+            else:
+                p = wp.vec3(x, c, 0.0)
+            acc += wp.float64(wp.static(w_func)(wp.length(p), h))
+        out[t] = acc
+
+    return lattice_row_sum
+
+
+_LATTICE_KERNELS = {key: _make_lattice_row_sum_kernel(kf.w, kf.dim) for key, kf in _TABLE.items()}
+
+
+def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
+    """Sum of ``W(|x_j|, h)`` over the infinite cubic (3D) / square (2D) lattice of
+    spacing ``spacing`` (self term ``x_j = 0`` included), in 1/m^dim.
+
+    The sum is evaluated on device ``"cpu"`` with the same ``wp.func`` used by the solver
+    (float32 values, float64 accumulation); only offsets within ``h`` contribute.
+    Typical use: particle mass ``m = rho0 / lattice_kernel_sum(...)``.
+    """
+    name, dim = _check_name_dim(name, dim)
+    h = float(h)
+    spacing = float(spacing)
+    if not (math.isfinite(h) and h > 0.0):
+        raise ValueError(f"h must be a positive finite support radius, got {h!r}")
+    if not (math.isfinite(spacing) and spacing > 0.0):
+        raise ValueError(f"spacing must be a positive finite lattice spacing, got {spacing!r}")
+    n = int(math.floor(h / spacing))
+    m = 2 * n + 1
+    rows = m ** (dim - 1)
+    out = wp.zeros(rows, dtype=wp.float64, device="cpu")
+    wp.launch(_LATTICE_KERNELS[(name, dim)], dim=rows, inputs=[n, spacing, h, out], device="cpu")
+    return float(np.sum(out.numpy(), dtype=np.float64))

@@ -1,0 +1,83 @@
+"""Model: what does not change during a step (after newton's Model)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .config import Numerics, SolverConfig
+
+
+@dataclass
+class Coefficients:
+    """Per-step coefficients held in one-element device arrays, so that changing them never recompiles, a
+    captured CUDA graph reads their current value, and ``wp.Tape`` can differentiate with respect to them.
+
+    Attributes:
+        stiffness: wp.array(float32, (1,)): k in m^2/s^2 (``"mueller2003"`` state equation) or B in Pa (``"tait"``)
+        kinematic_viscosity: wp.array(float32, (1,)), m^2/s (physical viscosity nu; mu = rho0 nu)
+        alpha: wp.array(float32, (1,)), dimensionless Monaghan artificial viscosity
+        gravity: wp.array(vec3, (1,)), m/s^2
+    """
+
+    stiffness: wp.array
+    kinematic_viscosity: wp.array
+    alpha: wp.array
+    gravity: wp.array
+
+
+class Model:
+    """Static description of a simulation.
+
+    Attributes:
+        dim: 2 or 3
+        spacing: particle spacing dx in m
+        support_radius: kernel support radius h in m (smoothing length h/2)
+        rest_density: rho0 in kg/m^3
+        speed_of_sound: c0 in m/s
+        particle_volume: V0 = 1 / sum_lattice W in m^dim: the volume of one lattice particle for this kernel and h/dx
+        numerics: the validated ``Numerics``
+        config: the ``SolverConfig`` kernels are compiled for
+        coefficients: ``Coefficients`` (device arrays)
+        boundary_positions: wp.array(vec3, (Nb,)), m: wall and obstacle particles (Akinci et al. 2012)
+        boundary_volumes: wp.array(float32, (Nb,)), m^dim
+        boundary_grid: wp.HashGrid over boundary_positions (built once; walls are static), or None
+        domain_lower, domain_upper: wp.vec3, m: the tank's interior (fluid is clamped into it, counted), or None
+        grid_dims: (nx, ny, nz) cells of the neighbour grid (nz = 1 in 2D)
+        device: the Warp device
+    """
+
+    def __init__(self, *, dim, spacing, support_radius, rest_density, speed_of_sound, particle_volume, numerics: Numerics,
+                 config: SolverConfig, coefficients: Coefficients, boundary_positions: np.ndarray,
+                 boundary_volumes: np.ndarray, domain, grid_dims, device):
+        self.dim = dim
+        self.spacing = float(spacing)
+        self.support_radius = float(support_radius)
+        self.rest_density = float(rest_density)
+        self.speed_of_sound = float(speed_of_sound)
+        self.particle_volume = float(particle_volume)
+        self.numerics = numerics
+        self.config = config
+        self.coefficients = coefficients
+        self.device = device
+        self.grid_dims = tuple(int(g) for g in grid_dims)
+        nb = len(boundary_positions)
+        self.boundary_count = nb
+        self.boundary_positions = wp.array(np.asarray(boundary_positions, np.float32).reshape(nb, 3), dtype=wp.vec3,
+                                           device=device)
+        self.boundary_volumes = wp.array(np.asarray(boundary_volumes, np.float32), dtype=wp.float32, device=device)
+        self.boundary_grid = None
+        if nb:
+            self.boundary_grid = wp.HashGrid(*self.grid_dims, device=device)
+            self.boundary_grid.build(self.boundary_positions, self.support_radius)
+        if domain is None:
+            self.domain_lower = self.domain_upper = None
+        else:
+            self.domain_lower, self.domain_upper = wp.vec3(*domain[0]), wp.vec3(*domain[1])
+
+    @property
+    def smoothing_length(self) -> float:
+        """l = h/2 in m: the length used by the CFL criteria and the viscosity regularisation."""
+        return 0.5 * self.support_radius

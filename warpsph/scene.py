@@ -1,0 +1,249 @@
+"""Scene: the scripting API. Describe the physical set-up, then ``build`` it into a ``Simulation``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import boundary as _boundary
+from ._checks import check_box, check_non_negative, check_positive, check_vector
+from .config import Numerics, SolverConfig
+from .eos import density_at_pressure, stiffness_from_speed_of_sound
+from .grid import grid_dimensions
+from .kernels import lattice_kernel_sum
+from .model import Coefficients, Model
+from .state import State
+
+
+@dataclass(frozen=True)
+class Box:
+    lower: tuple[float, ...]  # m, dim entries
+    upper: tuple[float, ...]  # m, dim entries
+
+
+@dataclass(frozen=True)
+class FluidBlock(Box):
+    velocity: tuple[float, ...]  # m/s, dim entries
+
+
+class Scene:
+    """The physical set-up of a simulation, in SI units.
+
+    Args:
+        dim: 2 or 3 (2D runs in the x-y plane, points stored as vec3 with z = 0)
+        spacing: particle spacing dx in m (> 0)
+        gravity: gravitational acceleration, a vector of ``dim`` entries in m/s^2; default (0, -9.81[, 0])
+        rest_density: rho0 in kg/m^3 (> 0), water 1000
+        kinematic_viscosity: nu in m^2/s (>= 0), water 1e-6; the dynamic viscosity is mu = rho0 nu
+    """
+
+    def __init__(self, dim: int = 3, spacing: float = 0.01, gravity=None, rest_density: float = 1000.0,
+                 kinematic_viscosity: float = 1.0e-6):
+        if dim not in (2, 3) or isinstance(dim, bool):
+            raise ValueError(f"dim must be 2 or 3; got {dim!r}")
+        self.dim = int(dim)
+        self.spacing = check_positive("spacing", spacing, "m")
+        if gravity is None:
+            gravity = (0.0, -9.81) if dim == 2 else (0.0, -9.81, 0.0)
+        self.gravity = check_vector("gravity", gravity, self.dim, "m/s^2")
+        self.rest_density = check_positive("rest_density", rest_density, "kg/m^3")
+        self.kinematic_viscosity = check_non_negative("kinematic_viscosity", kinematic_viscosity, "m^2/s")
+        self.tank: Box | None = None
+        self.fluid_blocks: list[FluidBlock] = []
+        self.obstacles: list[Box] = []
+
+    # ---- geometry -------------------------------------------------------------------------------------------
+    def add_tank(self, lower, upper) -> "Scene":
+        """A closed box of solid walls around the region [lower, upper] (m); fluid must lie inside it."""
+        if self.tank is not None:
+            raise ValueError("add_tank: the scene already has a tank (one per scene)")
+        lo, hi = check_box("lower", lower, "upper", upper, self.dim)
+        self.tank = Box(lo, hi)
+        for block in self.fluid_blocks:
+            self._check_block_in_tank(block)
+        return self
+
+    def add_fluid_block(self, lower, upper, velocity=None) -> "Scene":
+        """Fluid particles at the cell centres of ``spacing`` in [lower, upper] (m): floor((upper - lower)/spacing)
+        per axis, with initial ``velocity`` (m/s, dim entries; default at rest), starting at hydrostatic pressure."""
+        lo, hi = check_box("lower", lower, "upper", upper, self.dim)
+        vel = (0.0,) * self.dim if velocity is None else check_vector("velocity", velocity, self.dim, "m/s")
+        counts = self._block_counts(lo, hi)
+        if min(counts) < 1:
+            raise ValueError(f"add_fluid_block: the block [lower, upper] = [{lo}, {hi}] is thinner than spacing "
+                             f"{self.spacing} m on some axis, so it holds no particle")
+        block = FluidBlock(lo, hi, vel)
+        self._check_block_in_tank(block)
+        for obstacle in self.obstacles:
+            self._check_no_overlap(block, obstacle)
+        self.fluid_blocks.append(block)
+        return self
+
+    def add_obstacle_box(self, lower, upper) -> "Scene":
+        """A static solid box [lower, upper] (m), sampled with boundary particles."""
+        lo, hi = check_box("lower", lower, "upper", upper, self.dim)
+        box = Box(lo, hi)
+        for block in self.fluid_blocks:
+            self._check_no_overlap(block, box)
+        self.obstacles.append(box)
+        return self
+
+    def _block_counts(self, lo, hi) -> list[int]:
+        return [int(math.floor((hi[a] - lo[a]) / self.spacing + 1e-9)) for a in range(self.dim)]
+
+    def _check_block_in_tank(self, block: FluidBlock) -> None:
+        if self.tank is None:
+            return
+        tol = 1e-9 * max(1.0, max(abs(v) for v in self.tank.upper))
+        for a in range(self.dim):
+            if block.lower[a] < self.tank.lower[a] - tol or block.upper[a] > self.tank.upper[a] + tol:
+                raise ValueError(f"add_fluid_block: the block [{block.lower}, {block.upper}] lies outside the tank "
+                                 f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; fluid must lie inside the tank")
+
+    def _check_no_overlap(self, block: FluidBlock, obstacle: Box) -> None:
+        overlap = all(block.lower[a] < obstacle.upper[a] and obstacle.lower[a] < block.upper[a] for a in range(self.dim))
+        if overlap:
+            raise ValueError(f"add_fluid_block: the block [{block.lower}, {block.upper}] overlaps the obstacle "
+                             f"[{obstacle.lower}, {obstacle.upper}]; fluid may not start inside an obstacle")
+
+    # ---- particles ------------------------------------------------------------------------------------------
+    def _block_positions(self, block: FluidBlock) -> np.ndarray:
+        counts = self._block_counts(block.lower, block.upper)
+        axes = [block.lower[a] + (np.arange(counts[a]) + 0.5) * self.spacing for a in range(self.dim)]
+        grids = np.meshgrid(*axes, indexing="ij")
+        pts = np.zeros((grids[0].size, 3), dtype=np.float64)
+        for a in range(self.dim):
+            pts[:, a] = grids[a].ravel()
+        return pts
+
+    def _gravity3(self) -> np.ndarray:
+        g = np.zeros(3)
+        g[: self.dim] = self.gravity
+        return g
+
+    def fluid_height(self) -> float:
+        """The tallest fluid block's height along gravity in m (0 without gravity)."""
+        g = self._gravity3()
+        gn = np.linalg.norm(g)
+        if gn == 0.0:
+            return 0.0
+        up = -g / gn
+        heights = []
+        for b in self.fluid_blocks:
+            lo = np.zeros(3); hi = np.zeros(3)
+            lo[: self.dim] = b.lower; hi[: self.dim] = b.upper
+            heights.append(abs(float(np.dot(hi - lo, up))))
+        return max(heights)
+
+    def expected_max_speed(self) -> float:
+        """sqrt(2 g H) for the tallest column, or the largest initial block speed if larger, in m/s."""
+        g = float(np.linalg.norm(self._gravity3()))
+        v = math.sqrt(2.0 * g * self.fluid_height()) if self.fluid_blocks else 0.0
+        for b in self.fluid_blocks:
+            v = max(v, float(np.linalg.norm(b.velocity)))
+        return v
+
+    # ---- build ----------------------------------------------------------------------------------------------
+    def build(self, device=None, solver: str = "wcsph", **numerics) -> "Simulation":
+        """Assembles Model, State and solver on ``device`` (None: CUDA if present, else CPU) and returns the
+        ``Simulation`` that drives them. The keyword arguments are the numerics: see ``warpsph.Numerics``."""
+        from .simulation import Simulation
+
+        unknown = set(numerics) - set(Numerics.__dataclass_fields__) - {"solver"}
+        if unknown:
+            raise ValueError(f"build: unknown keyword(s) {sorted(unknown)}; allowed: "
+                             f"{sorted(set(Numerics.__dataclass_fields__) - {'solver'})}")
+        num = Numerics(solver=solver, **numerics).validated(self.dim)
+        wp_device = _resolve_device(device)
+        if not self.fluid_blocks:
+            raise ValueError("build: the scene has no fluid; add one with add_fluid_block(lower, upper)")
+
+        dx = self.spacing
+        h = num.support_ratio * dx
+        volume = 1.0 / lattice_kernel_sum(num.kernel, self.dim, h, dx)  # V0, m^dim
+        rho0 = self.rest_density
+        c0 = num.c0
+        if c0 is None:
+            v_max = self.expected_max_speed()
+            if v_max <= 0.0:
+                raise ValueError("c0: with no gravity and fluid at rest the speed of sound cannot be inferred; "
+                                 "pass c0 (m/s, > 0) to build()")
+            c0 = 10.0 * v_max
+        stiffness = num.stiffness or stiffness_from_speed_of_sound(num.state_equation, c0, rho0)
+
+        positions, velocities, masses = [], [], []
+        g = self._gravity3()
+        gn = float(np.linalg.norm(g))
+        for block in self.fluid_blocks:
+            pts = self._block_positions(block)
+            pressure = np.zeros(len(pts))
+            if gn > 0.0:
+                up = -g / gn
+                lo = np.zeros(3); hi = np.zeros(3)
+                lo[: self.dim] = block.lower; hi[: self.dim] = block.upper
+                corners = np.array(np.meshgrid(*[[lo[a], hi[a]] for a in range(3)], indexing="ij")).reshape(3, -1).T
+                surface = float(np.max(corners @ up))
+                pressure = rho0 * gn * np.maximum(surface - pts @ up, 0.0)  # hydrostatic, Pa
+            # start at hydrostatic pressure: scale masses so the lattice sits at rho(p) of the state equation
+            masses.append(density_at_pressure(num.state_equation, pressure, rho0, stiffness) * volume)
+            positions.append(pts)
+            vel = np.zeros((len(pts), 3)); vel[:, : self.dim] = block.velocity
+            velocities.append(vel)
+        positions = np.concatenate(positions)
+        velocities = np.concatenate(velocities)
+        masses = np.concatenate(masses)
+        n = len(positions)
+
+        layers = _boundary.wall_layers(h, dx)
+        walls = [np.zeros((0, 3))]
+        if self.tank is not None:
+            walls.append(_boundary.sample_tank(self.tank.lower, self.tank.upper, dx, layers, self.dim))
+        for ob in self.obstacles:
+            walls.append(_boundary.sample_solid_box(ob.lower, ob.upper, dx, layers, self.dim))
+        boundary_positions = np.concatenate(walls)
+        boundary_volumes = np.full(len(boundary_positions), volume)
+
+        if self.tank is not None:
+            lo = np.zeros(3); hi = np.zeros(3)
+            lo[: self.dim] = self.tank.lower; hi[: self.dim] = self.tank.upper
+            domain = (tuple(lo), tuple(hi))
+            extent_lo, extent_hi = lo - (layers + 1) * dx, hi + (layers + 1) * dx
+        else:
+            domain = None
+            all_pts = np.concatenate([positions, boundary_positions])
+            span = np.ptp(all_pts, axis=0)
+            extent_lo, extent_hi = all_pts.min(0) - span, all_pts.max(0) + span
+        config = SolverConfig(
+            dim=self.dim, kernel=num.kernel, density=num.density, state_equation=num.state_equation,
+            clamp_negative_pressure=bool(num.clamp_negative_pressure), pressure_force=num.pressure_force,
+            physical_viscosity=self.kinematic_viscosity > 0.0, artificial_viscosity=num.alpha > 0.0,
+            has_boundary=len(boundary_positions) > 0, boundary_density=num.boundary_density,
+            has_domain_clamp=domain is not None)
+        coefficients = Coefficients(
+            stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),
+            kinematic_viscosity=wp.array([self.kinematic_viscosity], dtype=wp.float32, device=wp_device),
+            alpha=wp.array([num.alpha], dtype=wp.float32, device=wp_device),
+            gravity=wp.array([wp.vec3(*g)], dtype=wp.vec3, device=wp_device))
+        model = Model(dim=self.dim, spacing=dx, support_radius=h, rest_density=rho0, speed_of_sound=c0,
+                      particle_volume=volume, numerics=num, config=config, coefficients=coefficients,
+                      boundary_positions=boundary_positions, boundary_volumes=boundary_volumes, domain=domain,
+                      grid_dims=grid_dimensions(extent_lo, extent_hi, h, self.dim), device=wp_device)
+        state = State.from_numpy(positions, velocities, masses, np.arange(n), device=wp_device)
+        state.densities.assign((masses / volume).astype(np.float32))  # hydrostatic start (continuity density)
+        return Simulation(model, state, scene=self)
+
+
+def _resolve_device(device):
+    if device is None:
+        return wp.get_device("cuda" if wp.get_cuda_device_count() > 0 else "cpu")
+    names = ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
+    if wp.get_cuda_device_count() > 0:
+        names.append("cuda")
+    if isinstance(device, wp.Device):
+        return device
+    if device not in names:
+        raise ValueError(f"device must be None or one of {names}; got {device!r}")
+    return wp.get_device(device)

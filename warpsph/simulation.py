@@ -1,0 +1,201 @@
+"""Simulation: drives a solver through time (substeps with a CFL step, frames, export, progress)."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+
+import numpy as np
+import warp as wp
+
+from ._checks import check_positive
+from .model import Model
+from .solvers.wcsph import WCSPHSolver
+from .state import State
+from .timestep import Clock
+
+#: substeps launched between two host reads of the device clock (the last ones are no-ops once end_time is hit)
+MAX_SUBSTEPS_PER_SYNC = 32
+
+
+class Simulation:
+    """A built scene: a ``Model``, two ``State``s stepped back and forth, a solver and a device clock.
+
+    Attributes:
+        model: the ``Model``
+        solver: the ``WCSPHSolver``
+        state: the current ``State``
+        clock: the ``Clock`` (device arrays)
+    """
+
+    def __init__(self, model: Model, state: State, scene=None):
+        self.model = model
+        self.scene = scene
+        self.solver = WCSPHSolver(model, state.particle_count)
+        self.state = state
+        self._next = state.clone()
+        self.clock = Clock(model.device)
+
+    # ---- time -----------------------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time in s."""
+        return float(self.clock.time.numpy()[0])
+
+    @property
+    def substeps(self) -> int:
+        """Substeps taken so far."""
+        return int(self.clock.substeps.numpy()[0])
+
+    @property
+    def fluid_count(self) -> int:
+        return self.state.particle_count
+
+    @property
+    def clamped_count(self) -> int:
+        """Particles the safety clamp moved back into the tank since the start (0 in a healthy run)."""
+        return int(self.solver.clamp_count.numpy()[0])
+
+    @property
+    def last_dt(self) -> float:
+        """The last CFL time step in s (before clipping to a frame's end)."""
+        return float(self.clock.cfl_dt.numpy()[0])
+
+    def advance(self, duration: float) -> None:
+        """Advances ``duration`` s of physical time in CFL substeps, ending exactly at time + duration."""
+        duration = check_positive("duration", duration, "s")
+        self.advance_to(self.time + duration)
+
+    def advance_to(self, end_time: float) -> None:
+        """Advances to the absolute time ``end_time`` (s), hit exactly."""
+        self.clock.end_time.fill_(float(end_time))
+        with wp.ScopedDevice(self.model.device):
+            while True:
+                now = self.time
+                if now >= end_time:
+                    return
+                dt = self.last_dt
+                batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
+                for _ in range(batch):
+                    self.substep()
+
+    def substep(self) -> None:
+        """One CFL substep (a no-op once the clock's end time is reached)."""
+        self.solver.step(self.state, self._next, None, clock=self.clock)
+        self.state, self._next = self._next, self.state
+
+    # ---- outputs (numpy, fluid particles, sorted by id) -----------------------------------------------------
+    def _order(self) -> np.ndarray:
+        return np.argsort(self.state.ids.numpy(), kind="stable")
+
+    def ids(self) -> np.ndarray:
+        """Permanent particle ids, (N,) int64, ascending."""
+        return self.state.ids.numpy()[self._order()].astype(np.int64)
+
+    def positions(self) -> np.ndarray:
+        """(N, dim) float32 in m, in id order."""
+        return self.state.positions.numpy()[self._order(), : self.model.dim]
+
+    def velocities(self) -> np.ndarray:
+        """(N, dim) float32 in m/s, in id order."""
+        return self.state.velocities.numpy()[self._order(), : self.model.dim]
+
+    def _refresh_density(self) -> None:
+        """Summation density and pressures at the current positions (continuity density is already current)."""
+        self.solver.compute_density(self.state)
+
+    def densities(self) -> np.ndarray:
+        """(N,) float32 summation density at the current positions in kg/m^3, in id order."""
+        self._refresh_density()
+        return self.state.densities.numpy()[self._order()]
+
+    def pressures(self) -> np.ndarray:
+        """(N,) float32 pressure at the current positions in Pa, in id order."""
+        self._refresh_density()
+        return self.state.pressures.numpy()[self._order()]
+
+    # ---- frames ---------------------------------------------------------------------------------------------
+    def run(self, duration: float, fps: float = 30.0, out=None, *, attributes=(), progress: bool = True,
+            on_frame=None, usd_mode: str = "auto") -> dict:
+        """Simulates ``duration`` s, writing ``fps`` frames per second (frame 0 is the start) to the USD cache
+        ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle primvars ("density",
+        "pressure", "speed"). ``on_frame(sim, frame)`` is called after each frame. Returns a summary dict."""
+        duration = check_positive("duration", duration, "s")
+        fps = check_positive("fps", fps, "1/s")
+        from . import usd as _usd
+
+        writer = None
+        if out is not None:
+            path = _usd.check_output_path(out)
+            writer = _usd.UsdCacheWriter(
+                path, fps=fps, particle_radius=0.5 * self.model.spacing, up_axis=self._up_axis(),
+                colliders=self._colliders(_usd), attributes=tuple(attributes), mode=usd_mode,
+                expected_frames=int(round(duration * fps)) + 1, expected_particles=self.fluid_count,
+                dim=self.model.dim)
+        start_time = self.time
+        n_frames = int(round(duration * fps))
+        wall0 = _time.perf_counter()
+        steps0 = self.substeps
+        try:
+            for frame in range(n_frames + 1):
+                if frame > 0:
+                    self.advance_to(start_time + frame / fps)
+                if writer is not None:
+                    self._write_frame(writer, frame, attributes)
+                if on_frame is not None:
+                    on_frame(self, frame)
+                if progress:
+                    _progress(frame, n_frames, self.time, self.substeps - steps0, _time.perf_counter() - wall0)
+        finally:
+            if writer is not None:
+                writer.close()
+            if progress:
+                sys.stderr.write("\n")
+        summary = {"particles": self.fluid_count, "boundary_particles": self.model.boundary_count,
+                   "substeps": self.substeps - steps0, "frames": n_frames + 1,
+                   "wall_time_s": _time.perf_counter() - wall0, "simulated_s": duration,
+                   "output": str(out) if out is not None else None, "clamped": self.clamped_count,
+                   "device": str(self.model.device)}
+        return summary
+
+    def _write_frame(self, writer, frame: int, attributes) -> None:
+        s = self.state
+        extra = {}
+        if "density" in attributes or "pressure" in attributes:
+            self._refresh_density()
+            if "density" in attributes:
+                extra["density"] = s.densities.numpy()
+            if "pressure" in attributes:
+                extra["pressure"] = s.pressures.numpy()
+        vel = s.velocities.numpy()
+        if "speed" in attributes:
+            extra["speed"] = np.linalg.norm(vel, axis=1).astype(np.float32)
+        writer.write_frame(frame, s.positions.numpy(), vel, s.ids.numpy().astype(np.int64), extra)
+
+    def _up_axis(self) -> str:
+        g = self.model.coefficients.gravity.numpy()[0]
+        return "Z" if abs(g[2]) > abs(g[1]) else "Y"
+
+    def _colliders(self, usd_module):
+        sc = self.scene
+        if sc is None:
+            return ()
+
+        def pad(v):
+            return tuple(v) + (0.0,) * (3 - len(v))
+        out = []
+        if sc.tank is not None:
+            out.append(usd_module.ColliderBox("Tank", pad(sc.tank.lower), pad(sc.tank.upper), kind="tank"))
+        for k, ob in enumerate(sc.obstacles):
+            out.append(usd_module.ColliderBox(f"Obstacle_{k}", pad(ob.lower), pad(ob.upper), kind="box"))
+        return tuple(out)
+
+
+def _progress(frame: int, n_frames: int, sim_time: float, substeps: int, wall: float) -> None:
+    width = 30
+    done = int(width * frame / max(n_frames, 1))
+    rate = substeps / wall if wall > 0 else 0.0
+    sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] frame {frame}/{n_frames}  t = {sim_time:.4f} s  "
+                     f"{substeps} substeps  {rate:.0f} substeps/s")
+    sys.stderr.flush()

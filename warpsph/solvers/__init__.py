@@ -1,0 +1,1 @@
+"""Pressure solvers, one module each: ``wcsph`` (weakly compressible SPH)."""

@@ -1,0 +1,418 @@
+"""Weakly compressible SPH (WCSPH): summation density, a state equation, explicit symplectic Euler.
+
+Phases of ``WCSPHSolver.step`` (each cites its source):
+  1. neighbour grid on x_n (``wp.HashGrid``), rebuilt every substep
+  2. density by summation (Müller et al. 2003, Eq. 3; walls after Akinci et al. 2012, Eq. 6) and pressure from the
+     state equation (Müller et al. 2003 Eq. 12 or Tait, Becker & Teschner 2007 Eq. 6)
+  3. accelerations: gravity, pressure (Monaghan 1992 Eq. 3.3 symmetric form, or Müller et al. 2003 Eq. 10),
+     viscosity (Müller et al. 2003 Eq. 14 or Morris et al. 1997 Eq. 8) and artificial viscosity (Monaghan 1992),
+     walls with mirrored pressure (Akinci et al. 2012, Eq. 10 with p_k = p_i)
+     and artificial viscosity against walls at rest
+  4. time step (optional, on the device): CFL criteria, clipped to the clock's end time
+  5. symplectic Euler: v_{n+1} = v_n + dt a_n, x_{n+1} = x_n + dt v_{n+1}; a safety clamp into the tank counts the
+     particles it moves (shipped scenes keep it at zero)
+Kernels come from factories keyed on the frozen ``SolverConfig``: a term that is off is not compiled.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import warp as wp
+
+from ..config import SolverConfig
+from ..eos import pressure_function
+from ..grid import NeighbourGrid
+from ..kernels import kernel_functions
+from ..model import Model
+from ..state import State
+from ..terms.viscosity import artificial_viscosity_monaghan1992, viscosity_morris1997, viscosity_mueller2003
+from ..timestep import Clock, make_time_step_kernel
+
+
+@functools.cache
+def make_density_kernel(cfg: SolverConfig):
+    """Phase 2: rho_i = sum_j m_j W_ij (+ walls) and p_i = EOS(rho_i)."""
+    kf = kernel_functions(cfg.kernel, cfg.dim)
+    eos = pressure_function(cfg.state_equation)
+
+    @wp.kernel(module="unique")
+    def density_pass(
+        fluid_grid: wp.uint64,
+        positions: wp.array(dtype=wp.vec3),  # m, (N,)
+        masses: wp.array(dtype=wp.float32),  # kg, (N,)
+        boundary_grid: wp.uint64,
+        boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
+        boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
+        h: float,  # support radius, m
+        rest_density: float,  # kg/m^3
+        stiffness: wp.array(dtype=wp.float32),  # (1,) k or B
+        densities: wp.array(dtype=wp.float32),  # out, kg/m^3, (N,)
+        pressures: wp.array(dtype=wp.float32),  # out, Pa, (N,)
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(fluid_grid, tid)
+        x_i = positions[i]
+        rho = masses[i] * wp.static(kf.w)(0.0, h)
+        for j in wp.hash_grid_query(fluid_grid, x_i, h):
+            if j != i:
+                r = wp.length(x_i - positions[j])
+                if r < h:
+                    rho += masses[j] * wp.static(kf.w)(r, h)
+        if wp.static(cfg.has_boundary):
+            wall_fraction = float(0.0)  # sum_b V_b W_ib, dimensionless
+            for k in wp.hash_grid_query(boundary_grid, x_i, h):
+                r = wp.length(x_i - boundary_positions[k])
+                if r < h:
+                    wall_fraction += boundary_volumes[k] * wp.static(kf.w)(r, h)
+            if wp.static(cfg.boundary_density == "mirrored"):
+                # walls carry the fluid particle's own density: rho = rho_f + rho * s  =>  rho = rho_f / (1 - s)
+                rho = rho / wp.max(1.0 - wall_fraction, 0.05)
+            else:
+                rho += rest_density * wall_fraction
+        p = eos(rho, rest_density, stiffness[0])
+        if wp.static(cfg.clamp_negative_pressure):
+            p = wp.max(p, 0.0)
+        densities[i] = rho
+        pressures[i] = p
+
+    return density_pass
+
+
+@functools.cache
+def make_pressure_kernel(cfg: SolverConfig):
+    """Phase 2 for continuity density: p_i = EOS(rho_i) from the integrated density (no neighbour loop)."""
+    eos = pressure_function(cfg.state_equation)
+
+    @wp.kernel(module="unique")
+    def pressure_pass(
+        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+        rest_density: float,  # kg/m^3
+        stiffness: wp.array(dtype=wp.float32),  # (1,) k or B
+        pressures: wp.array(dtype=wp.float32),  # out, Pa, (N,)
+    ):
+        i = wp.tid()
+        p = eos(densities[i], rest_density, stiffness[0])
+        if wp.static(cfg.clamp_negative_pressure):
+            p = wp.max(p, 0.0)
+        pressures[i] = p
+
+    return pressure_pass
+
+
+@functools.cache
+def make_acceleration_kernel(cfg: SolverConfig):
+    """Phase 3: a_i = g + pressure + viscosity (+ walls); also the largest speed and acceleration for the CFL step."""
+    kf = kernel_functions(cfg.kernel, cfg.dim)
+    seed_viscosity = cfg.physical_viscosity and kf.lap_w is not None
+    morris_viscosity = cfg.physical_viscosity and kf.lap_w is None
+    monaghan_pressure = cfg.pressure_force == "monaghan1992"
+    mirrored = cfg.boundary_density == "mirrored"
+
+    @wp.kernel(module="unique")
+    def acceleration_pass(
+        fluid_grid: wp.uint64,
+        positions: wp.array(dtype=wp.vec3),  # m, (N,)
+        velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
+        masses: wp.array(dtype=wp.float32),  # kg, (N,)
+        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+        pressures: wp.array(dtype=wp.float32),  # Pa, (N,)
+        boundary_grid: wp.uint64,
+        boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
+        boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
+        h: float,  # support radius, m
+        rest_density: float,  # kg/m^3
+        c0: float,  # m/s
+        gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
+        kinematic_viscosity: wp.array(dtype=wp.float32),  # (1,), m^2/s
+        alpha: wp.array(dtype=wp.float32),  # (1,)
+        external_accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (N,) or empty
+        accelerations: wp.array(dtype=wp.vec3),  # out, m/s^2, (N,)
+        max_speed: wp.array(dtype=wp.float32),  # (1,), m/s, atomic max
+        max_acceleration: wp.array(dtype=wp.float32),  # (1,), m/s^2, atomic max
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(fluid_grid, tid)
+        x_i = positions[i]
+        v_i = velocities[i]
+        rho_i = densities[i]
+        p_i = pressures[i]
+        l = 0.5 * h
+        mu = rest_density * kinematic_viscosity[0]  # dynamic viscosity, Pa s
+        a = gravity[0]
+        if external_accelerations.shape[0] > 0:
+            a += external_accelerations[i]
+        p_over_rho2_i = p_i / (rho_i * rho_i)
+        for j in wp.hash_grid_query(fluid_grid, x_i, h):
+            if j != i:
+                x_ij = x_i - positions[j]
+                r = wp.length(x_ij)
+                if r < h:
+                    grad_w = wp.static(kf.grad_w)(x_ij, r, h)
+                    m_j = masses[j]
+                    rho_j = densities[j]
+                    p_j = pressures[j]
+                    if wp.static(monaghan_pressure):
+                        a -= (m_j * (p_over_rho2_i + p_j / (rho_j * rho_j))) * grad_w
+                    else:
+                        a -= (m_j * (p_i + p_j) / (2.0 * rho_i * rho_j)) * grad_w
+                    v_ij = v_i - velocities[j]
+                    if wp.static(cfg.artificial_viscosity):
+                        a += artificial_viscosity_monaghan1992(m_j, rho_i, rho_j, x_ij, r, v_ij, grad_w, alpha[0], c0, l)
+                    if wp.static(seed_viscosity):
+                        a += viscosity_mueller2003(m_j, rho_i, rho_j, v_ij, wp.static(kf.lap_w)(r, h), mu)
+                    if wp.static(morris_viscosity):
+                        a += viscosity_morris1997(m_j, rho_i, rho_j, x_ij, r, v_ij, grad_w, mu, l)
+        if wp.static(cfg.has_boundary):
+            # Akinci et al. 2012: a wall particle k acts like a fluid particle of volume V_k with mirrored pressure,
+            # extrapolated hydrostatically (Adami et al. 2012, Eq. 27): p_k = max(p_i + rho_i g.(x_k - x_i), 0)
+            # (walls push, never pull), density rho_k = rho_i and velocity 0 (no-slip viscosity).
+            g = gravity[0]
+            p_i_push = wp.max(p_i, 0.0)
+            rho_wall = rho_i
+            if wp.static(not mirrored):
+                rho_wall = rest_density
+            for k in wp.hash_grid_query(boundary_grid, x_i, h):
+                x_ik = x_i - boundary_positions[k]
+                r = wp.length(x_ik)
+                if r < h:
+                    grad_w = wp.static(kf.grad_w)(x_ik, r, h)
+                    m_k = rho_wall * boundary_volumes[k]
+                    p_wall = wp.max(p_i - rho_i * wp.dot(g, x_ik), 0.0)
+                    if wp.static(monaghan_pressure):
+                        a -= (m_k * (p_i_push + p_wall) / (rho_i * rho_i)) * grad_w
+                    else:
+                        a -= (m_k * (p_i_push + p_wall) / (2.0 * rho_i * rho_i)) * grad_w
+                    if wp.static(cfg.artificial_viscosity):
+                        a += artificial_viscosity_monaghan1992(m_k, rho_i, rho_i, x_ik, r, v_i, grad_w, alpha[0], c0, l)
+                    if wp.static(seed_viscosity):
+                        a += viscosity_mueller2003(m_k, rho_i, rho_i, v_i, wp.static(kf.lap_w)(r, h), mu)
+                    if wp.static(morris_viscosity):
+                        a += viscosity_morris1997(m_k, rho_i, rho_i, x_ik, r, v_i, grad_w, mu, l)
+        accelerations[i] = a
+        wp.atomic_max(max_speed, 0, wp.length(v_i))
+        wp.atomic_max(max_acceleration, 0, wp.length(a))
+
+    return acceleration_pass
+
+
+@functools.cache
+def make_integrate_kernel(cfg: SolverConfig):
+    """Phase 5: symplectic Euler, and the counted safety clamp into the tank's interior."""
+
+    @wp.kernel(module="unique")
+    def integrate(
+        positions_in: wp.array(dtype=wp.vec3),  # m, (N,)
+        velocities_in: wp.array(dtype=wp.vec3),  # m/s, (N,)
+        masses_in: wp.array(dtype=wp.float32),  # kg, (N,)
+        ids_in: wp.array(dtype=wp.int32),  # (N,)
+        accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (N,)
+        dt: wp.array(dtype=wp.float32),  # (1,), s
+        domain_lower: wp.vec3,  # m
+        domain_upper: wp.vec3,  # m
+        positions_out: wp.array(dtype=wp.vec3),
+        velocities_out: wp.array(dtype=wp.vec3),
+        masses_out: wp.array(dtype=wp.float32),
+        ids_out: wp.array(dtype=wp.int32),
+        clamp_count: wp.array(dtype=wp.int32),  # (1,), particles moved by the safety clamp, accumulated
+    ):
+        i = wp.tid()
+        step = dt[0]
+        v = velocities_in[i] + step * accelerations[i]
+        masses_out[i] = masses_in[i]
+        ids_out[i] = ids_in[i]
+        if wp.static(cfg.density == "continuity"):
+            velocities_out[i] = v  # kick only: the continuity pass drifts (it needs every v_{n+1})
+            return
+        x = positions_in[i] + step * v
+        if wp.static(cfg.has_domain_clamp):
+            clamped = int(0)
+            for axis in range(wp.static(cfg.dim)):
+                if x[axis] < domain_lower[axis]:
+                    x[axis] = domain_lower[axis]
+                    v[axis] = wp.max(v[axis], 0.0)
+                    clamped = 1
+                if x[axis] > domain_upper[axis]:
+                    x[axis] = domain_upper[axis]
+                    v[axis] = wp.min(v[axis], 0.0)
+                    clamped = 1
+            if clamped == 1:
+                wp.atomic_add(clamp_count, 0, 1)
+        positions_out[i] = x
+        velocities_out[i] = v
+
+    return integrate
+
+
+@functools.cache
+def make_continuity_kernel(cfg: SolverConfig):
+    """Phase 5b for continuity density: rho_{n+1} = rho_n + dt sum_j m_j (v_i - v_j)_{n+1} . grad W_ij(x_n)
+    (Monaghan 1992, Eq. 2.6; walls as particles at rest with the fluid's density) and x_{n+1} = x_n + dt v_{n+1}.
+    Using v_{n+1} keeps the (rho, v) acoustic pair symplectic: with v_n the scheme is forward Euler and unstable."""
+    kf = kernel_functions(cfg.kernel, cfg.dim)
+
+    @wp.kernel(module="unique")
+    def continuity_drift(
+        fluid_grid: wp.uint64,
+        positions_in: wp.array(dtype=wp.vec3),  # x_n, m, (N,)
+        velocities_out: wp.array(dtype=wp.vec3),  # v_{n+1}, m/s, (N,)
+        masses: wp.array(dtype=wp.float32),  # kg, (N,)
+        densities_in: wp.array(dtype=wp.float32),  # rho_n, kg/m^3, (N,)
+        boundary_grid: wp.uint64,
+        boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
+        boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
+        h: float,  # support radius, m
+        dt: wp.array(dtype=wp.float32),  # (1,), s
+        domain_lower: wp.vec3,  # m
+        domain_upper: wp.vec3,  # m
+        positions_out: wp.array(dtype=wp.vec3),  # x_{n+1}
+        densities_out: wp.array(dtype=wp.float32),  # rho_{n+1}
+        clamp_count: wp.array(dtype=wp.int32),  # (1,)
+    ):
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(fluid_grid, tid)
+        x_i = positions_in[i]
+        v_i = velocities_out[i]
+        rho_i = densities_in[i]
+        drho = float(0.0)
+        for j in wp.hash_grid_query(fluid_grid, x_i, h):
+            if j != i:
+                x_ij = x_i - positions_in[j]
+                r = wp.length(x_ij)
+                if r < h:
+                    drho += masses[j] * wp.dot(v_i - velocities_out[j], wp.static(kf.grad_w)(x_ij, r, h))
+        if wp.static(cfg.has_boundary):
+            for k in wp.hash_grid_query(boundary_grid, x_i, h):
+                x_ik = x_i - boundary_positions[k]
+                r = wp.length(x_ik)
+                if r < h:
+                    drho += rho_i * boundary_volumes[k] * wp.dot(v_i, wp.static(kf.grad_w)(x_ik, r, h))
+        step = dt[0]
+        densities_out[i] = rho_i + step * drho
+        x = x_i + step * v_i
+        if wp.static(cfg.has_domain_clamp):
+            clamped = int(0)
+            for axis in range(wp.static(cfg.dim)):
+                if x[axis] < domain_lower[axis]:
+                    x[axis] = domain_lower[axis]
+                    clamped = 1
+                if x[axis] > domain_upper[axis]:
+                    x[axis] = domain_upper[axis]
+                    clamped = 1
+            if clamped == 1:
+                wp.atomic_add(clamp_count, 0, 1)
+        positions_out[i] = x
+
+    return continuity_drift
+
+
+class WCSPHSolver:
+    """Weakly compressible SPH on a ``Model``. ``step`` reads and writes device arrays only.
+
+    Scratch (owned here, allocated once):
+        accelerations: wp.array(vec3, (N,)), m/s^2, a_n of the last step
+        max_speed, max_acceleration: wp.array(float32, (1,)), m/s and m/s^2, of the last step's x_n, v_n
+        clamp_count: wp.array(int32, (1,)), particles moved by the safety clamp since the start
+    """
+
+    def __init__(self, model: Model, particle_count: int):
+        self.model = model
+        device = model.device
+        self.particle_count = int(particle_count)
+        self.grid = NeighbourGrid(model.grid_dims, model.support_radius, self.particle_count, device)
+        self.accelerations = wp.zeros(self.particle_count, dtype=wp.vec3, device=device)
+        self.external_accelerations = wp.zeros(0, dtype=wp.vec3, device=device)
+        self.max_speed = wp.zeros(1, dtype=wp.float32, device=device)
+        self.max_acceleration = wp.zeros(1, dtype=wp.float32, device=device)
+        self.clamp_count = wp.zeros(1, dtype=wp.int32, device=device)
+        self._dt_fixed = wp.zeros(1, dtype=wp.float32, device=device)
+        cfg = model.config
+        self._density_kernel = make_density_kernel(cfg)
+        continuity = cfg.density == "continuity"
+        self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
+        self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
+        self._acceleration_kernel = make_acceleration_kernel(cfg)
+        self._integrate_kernel = make_integrate_kernel(cfg)
+        self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
+        self._no_boundary = (wp.zeros(0, dtype=wp.vec3, device=device), wp.zeros(0, dtype=wp.float32, device=device))
+
+    def _boundary_args(self):
+        m = self.model
+        if m.boundary_count:
+            return m.boundary_grid.id, m.boundary_positions, m.boundary_volumes
+        return wp.uint64(0), self._no_boundary[0], self._no_boundary[1]
+
+    def set_external_accelerations(self, accelerations: wp.array | None) -> None:
+        """A user-owned wp.array(vec3, (N,)) in m/s^2 added to every particle's acceleration each step (None: off)."""
+        if accelerations is None:
+            accelerations = wp.zeros(0, dtype=wp.vec3, device=self.model.device)
+        elif accelerations.shape[0] != self.particle_count or accelerations.dtype != wp.vec3:
+            raise ValueError(f"external_accelerations must be a wp.array of vec3 with {self.particle_count} entries")
+        self.external_accelerations = accelerations
+
+    def compute_density(self, state: State) -> None:
+        """Phases 1-2 on ``state``: fills state.densities (kg/m^3, summation density only: continuity density is
+        integrated) and state.pressures (Pa) at state.positions, and builds the neighbour grid."""
+        m = self.model
+        self.grid.build(state.positions)
+        if self._pressure_kernel is not None:
+            wp.launch(self._pressure_kernel, dim=state.particle_count, device=m.device,
+                      inputs=[state.densities, m.rest_density, m.coefficients.stiffness, state.pressures])
+            return
+        bgrid, bpos, bvol = self._boundary_args()
+        wp.launch(self._density_kernel, dim=state.particle_count, device=m.device,
+                  inputs=[self.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
+                          m.rest_density, m.coefficients.stiffness, state.densities, state.pressures])
+
+    def compute_accelerations(self, state: State) -> None:
+        """Phase 3 on ``state`` (after ``compute_density``): fills ``self.accelerations`` (m/s^2)."""
+        m = self.model
+        c = m.coefficients
+        bgrid, bpos, bvol = self._boundary_args()
+        self.max_speed.zero_()
+        self.max_acceleration.zero_()
+        wp.launch(self._acceleration_kernel, dim=state.particle_count, device=m.device,
+                  inputs=[self.grid.id, state.positions, state.velocities, state.masses, state.densities,
+                          state.pressures, bgrid, bpos, bvol, m.support_radius, m.rest_density, m.speed_of_sound,
+                          c.gravity, c.kinematic_viscosity, c.alpha, self.external_accelerations, self.accelerations,
+                          self.max_speed, self.max_acceleration])
+
+    def step(self, state_in: State, state_out: State, dt, clock: Clock | None = None) -> None:
+        """Advances ``state_in`` by one substep into ``state_out``.
+
+        Args:
+            state_in: state at t_n; its densities and pressures are filled at x_n
+            state_out: receives x_{n+1}, v_{n+1} (masses and ids copied); may not be ``state_in``
+            dt: time step in s: a wp.array(float32, (1,)) read on the device, or a Python float
+            clock: if given, the time step is computed on the device by the CFL criteria, clipped to
+                ``clock.end_time`` and written to ``clock.dt`` (``dt`` is then ignored), and ``clock.time`` advances
+        """
+        m = self.model
+        if state_in is state_out:
+            raise ValueError("state_out must be a different State from state_in")
+        self.compute_density(state_in)
+        self.compute_accelerations(state_in)
+        if clock is not None:
+            n = m.numerics
+            wp.launch(self._time_step_kernel, dim=1, device=m.device,
+                      inputs=[self.max_speed, self.max_acceleration, m.smoothing_length, m.speed_of_sound,
+                              m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt,
+                              clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps])
+            dt_array = clock.dt
+        elif isinstance(dt, wp.array):
+            dt_array = dt
+        else:
+            self._dt_fixed.fill_(float(dt))
+            dt_array = self._dt_fixed
+        lower = m.domain_lower if m.domain_lower is not None else wp.vec3(0.0)
+        upper = m.domain_upper if m.domain_upper is not None else wp.vec3(0.0)
+        wp.launch(self._integrate_kernel, dim=state_in.particle_count, device=m.device,
+                  inputs=[state_in.positions, state_in.velocities, state_in.masses, state_in.ids, self.accelerations,
+                          dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
+                          state_out.ids, self.clamp_count])
+        if self._continuity_kernel is not None:
+            bgrid, bpos, bvol = self._boundary_args()
+            wp.launch(self._continuity_kernel, dim=state_in.particle_count, device=m.device,
+                      inputs=[self.grid.id, state_in.positions, state_out.velocities, state_in.masses,
+                              state_in.densities, bgrid, bpos, bvol, m.support_radius, dt_array, lower, upper,
+                              state_out.positions, state_out.densities, self.clamp_count])

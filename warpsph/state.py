@@ -1,0 +1,71 @@
+"""State: the particle arrays that change during a step (after newton's State)."""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+class State:
+    """Fluid particle arrays on one device. Points are vec3 in 2D as well (z = 0).
+
+    Attributes:
+        positions: wp.array(dtype=wp.vec3, shape=(N,)), m
+        velocities: wp.array(dtype=wp.vec3, shape=(N,)), m/s
+        masses: wp.array(dtype=wp.float32, shape=(N,)), kg (per particle: a block starts hydrostatic by scaled masses)
+        ids: wp.array(dtype=wp.int32, shape=(N,)), permanent particle id, unchanged by any reordering
+        densities: wp.array(dtype=wp.float32, shape=(N,)), kg/m^3, summation density at ``positions``
+            (filled by the solver's density pass)
+        pressures: wp.array(dtype=wp.float32, shape=(N,)), Pa, from the state equation at ``densities``
+    """
+
+    def __init__(self, positions: wp.array, velocities: wp.array, masses: wp.array, ids: wp.array,
+                 densities: wp.array | None = None, pressures: wp.array | None = None):
+        n = positions.shape[0]
+        for name, arr, dtype in (("positions", positions, wp.vec3), ("velocities", velocities, wp.vec3),
+                                 ("masses", masses, wp.float32), ("ids", ids, wp.int32)):
+            if arr.dtype != dtype or arr.ndim != 1 or arr.shape[0] != n:
+                raise ValueError(f"State.{name} must be a 1-D wp.array of {dtype.__name__} with {n} entries; "
+                                 f"got dtype {arr.dtype.__name__}, shape {arr.shape}")
+            if arr.device != positions.device:
+                raise ValueError(f"State.{name} lives on {arr.device}, positions on {positions.device}")
+        device = positions.device
+        self.positions = positions
+        self.velocities = velocities
+        self.masses = masses
+        self.ids = ids
+        self.densities = densities if densities is not None else wp.zeros(n, dtype=wp.float32, device=device)
+        self.pressures = pressures if pressures is not None else wp.zeros(n, dtype=wp.float32, device=device)
+
+    @property
+    def particle_count(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def device(self):
+        return self.positions.device
+
+    @classmethod
+    def from_numpy(cls, positions: np.ndarray, velocities: np.ndarray, masses: np.ndarray, ids: np.ndarray,
+                   device=None, requires_grad: bool = False) -> "State":
+        """Copies host arrays ((N,3) m, (N,3) m/s, (N,) kg, (N,) int) to ``device``."""
+        return cls(
+            wp.array(np.asarray(positions, dtype=np.float32), dtype=wp.vec3, device=device, requires_grad=requires_grad),
+            wp.array(np.asarray(velocities, dtype=np.float32), dtype=wp.vec3, device=device, requires_grad=requires_grad),
+            wp.array(np.asarray(masses, dtype=np.float32), dtype=wp.float32, device=device),
+            wp.array(np.asarray(ids, dtype=np.int32), dtype=wp.int32, device=device),
+            wp.zeros(len(positions), dtype=wp.float32, device=device, requires_grad=requires_grad),
+            wp.zeros(len(positions), dtype=wp.float32, device=device, requires_grad=requires_grad),
+        )
+
+    def clone(self, requires_grad: bool | None = None) -> "State":
+        """A deep copy on the same device (a fresh State to step into)."""
+        def c(a):
+            return wp.clone(a, requires_grad=a.requires_grad if requires_grad is None else requires_grad)
+        return State(c(self.positions), c(self.velocities), wp.clone(self.masses), wp.clone(self.ids),
+                     c(self.densities), c(self.pressures))
+
+    def assign(self, other: "State") -> None:
+        """Copies ``other``'s arrays into this state's arrays (same count and device)."""
+        for name in ("positions", "velocities", "masses", "ids", "densities", "pressures"):
+            wp.copy(getattr(self, name), getattr(other, name))

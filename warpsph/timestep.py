@@ -1,0 +1,81 @@
+"""Adaptive time step on the device, and the device-side clock a frame's substeps run against.
+
+CFL criteria (Monaghan 1992; Morris et al. 1997, Eqs. 10-11), with l = h/2 the smoothing length:
+    dt_v = cfl * l / (c0 + |v|max)          velocity (sound speed) criterion
+    dt_f = force_factor * sqrt(l / |a|max)  force criterion
+    dt_nu = viscous_factor * l^2 / nu       viscous criterion (only when physical viscosity is on)
+dt = min(dt_v, dt_f, dt_nu, max_dt), then clipped so that the clock's end time is hit exactly.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import warp as wp
+
+
+class Clock:
+    """Device-side time keeping.
+
+    Attributes:
+        time: wp.array(float64, (1,)), s, simulated time
+        end_time: wp.array(float64, (1,)), s, the time the current advance stops at
+        dt: wp.array(float32, (1,)), s, the last substep's time step (0 once end_time is reached)
+        cfl_dt: wp.array(float32, (1,)), s, the last CFL time step before clipping
+        substeps: wp.array(int32, (1,)), substeps taken with dt > 0
+    """
+
+    def __init__(self, device, time: float = 0.0):
+        self.time = wp.array([time], dtype=wp.float64, device=device)
+        self.end_time = wp.array([time], dtype=wp.float64, device=device)
+        self.dt = wp.zeros(1, dtype=wp.float32, device=device)
+        self.cfl_dt = wp.zeros(1, dtype=wp.float32, device=device)
+        self.substeps = wp.zeros(1, dtype=wp.int32, device=device)
+
+
+@functools.cache
+def make_time_step_kernel(viscous_criterion: bool):
+    @wp.kernel(module="unique")
+    def cfl_time_step(
+        max_speed: wp.array(dtype=wp.float32),  # (1,), m/s
+        max_acceleration: wp.array(dtype=wp.float32),  # (1,), m/s^2
+        l: float,  # smoothing length, m
+        c0: float,  # m/s
+        kinematic_viscosity: wp.array(dtype=wp.float32),  # (1,), m^2/s
+        cfl: float,
+        force_factor: float,
+        viscous_factor: float,
+        max_dt: float,  # s
+        end_time: wp.array(dtype=wp.float64),  # (1,), s
+        time: wp.array(dtype=wp.float64),  # (1,), s, advanced here
+        dt_out: wp.array(dtype=wp.float32),  # (1,), s
+        cfl_dt_out: wp.array(dtype=wp.float32),  # (1,), s
+        substeps: wp.array(dtype=wp.int32),  # (1,)
+    ):
+        dt = wp.min(cfl * l / (c0 + max_speed[0]), max_dt)
+        a = max_acceleration[0]
+        if a > 0.0:
+            dt = wp.min(dt, force_factor * wp.sqrt(l / a))
+        if wp.static(viscous_criterion):
+            nu = kinematic_viscosity[0]
+            if nu > 0.0:
+                dt = wp.min(dt, viscous_factor * l * l / nu)
+        cfl_dt_out[0] = dt
+        t = time[0]
+        remaining = end_time[0] - t
+        step = wp.float64(dt)
+        if remaining <= wp.float64(0.0):
+            step = wp.float64(0.0)
+        elif step >= remaining:
+            step = remaining
+        elif step > wp.float64(0.5) * remaining:
+            step = wp.float64(0.5) * remaining  # two even steps instead of a long one and a sliver
+        if step > wp.float64(0.0):
+            substeps[0] = substeps[0] + 1
+            if step == remaining:
+                time[0] = end_time[0]
+            else:
+                time[0] = t + step
+        dt_out[0] = wp.float32(step)
+
+    return cfl_time_step
