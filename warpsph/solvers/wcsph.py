@@ -6,7 +6,7 @@ Phases of ``WCSPHSolver.step`` (each cites its source):
      state equation (Müller et al. 2003 Eq. 12 or Tait, Becker & Teschner 2007 Eq. 6)
   3. accelerations: gravity, pressure (Monaghan 1992 Eq. 3.3 symmetric form, or Müller et al. 2003 Eq. 10),
      viscosity (Müller et al. 2003 Eq. 14 or Morris et al. 1997 Eq. 8) and artificial viscosity (Monaghan 1992),
-     walls with mirrored pressure (Akinci et al. 2012, Eq. 10 with p_k = p_i)
+     walls as particles (Akinci et al. 2012, Eq. 10) with pressure extrapolated from the fluid (Adami et al. 2012)
      and artificial viscosity against walls at rest
   4. time step (optional, on the device): CFL criteria, clipped to the clock's end time
   5. symplectic Euler: v_{n+1} = v_n + dt a_n, x_{n+1} = x_n + dt v_{n+1}; a safety clamp into the tank counts the
@@ -101,6 +101,44 @@ def make_pressure_kernel(cfg: SolverConfig):
 
 
 @functools.cache
+def make_wall_pressure_kernel(cfg: SolverConfig):
+    """Phase 2b: wall particle pressures extrapolated from the fluid around them (Adami, Hu & Adams 2012, Eq. 27,
+    walls at rest): p_k = (sum_f p_f W_kf + g . sum_f rho_f (x_k - x_f) W_kf) / sum_f W_kf, clamped at >= 0.
+    A wall particle with no fluid nearby (e.g. above the free surface) gets p_k = 0, so it pushes nothing."""
+    kf = kernel_functions(cfg.kernel, cfg.dim)
+
+    @wp.kernel(module="unique")
+    def wall_pressure_pass(
+        fluid_grid: wp.uint64,
+        positions: wp.array(dtype=wp.vec3),  # m, (N,)
+        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+        pressures: wp.array(dtype=wp.float32),  # Pa, (N,)
+        boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
+        h: float,  # support radius, m
+        gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
+        boundary_pressures: wp.array(dtype=wp.float32),  # out, Pa, (Nb,)
+    ):
+        k = wp.tid()
+        x_k = boundary_positions[k]
+        g = gravity[0]
+        weight = float(0.0)
+        p_sum = float(0.0)
+        for j in wp.hash_grid_query(fluid_grid, x_k, h):
+            x_kj = x_k - positions[j]
+            r = wp.length(x_kj)
+            if r < h:
+                w = wp.static(kf.w)(r, h)
+                weight += w
+                p_sum += (pressures[j] + densities[j] * wp.dot(g, x_kj)) * w
+        p_k = float(0.0)
+        if weight > 0.0:
+            p_k = wp.max(p_sum / weight, 0.0)
+        boundary_pressures[k] = p_k
+
+    return wall_pressure_pass
+
+
+@functools.cache
 def make_acceleration_kernel(cfg: SolverConfig):
     """Phase 3: a_i = g + pressure + viscosity (+ walls); also the largest speed and acceleration for the CFL step."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
@@ -120,6 +158,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
         boundary_grid: wp.uint64,
         boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
         boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
+        boundary_pressures: wp.array(dtype=wp.float32),  # Pa, (Nb,)
         h: float,  # support radius, m
         rest_density: float,  # kg/m^3
         c0: float,  # m/s
@@ -164,10 +203,9 @@ def make_acceleration_kernel(cfg: SolverConfig):
                     if wp.static(morris_viscosity):
                         a += viscosity_morris1997(m_j, rho_i, rho_j, x_ij, r, v_ij, grad_w, mu, l)
         if wp.static(cfg.has_boundary):
-            # Akinci et al. 2012: a wall particle k acts like a fluid particle of volume V_k with mirrored pressure,
-            # extrapolated hydrostatically (Adami et al. 2012, Eq. 27): p_k = max(p_i + rho_i g.(x_k - x_i), 0)
-            # (walls push, never pull), density rho_k = rho_i and velocity 0 (no-slip viscosity).
-            g = gravity[0]
+            # Akinci et al. 2012: a wall particle k acts like a fluid particle of volume V_k, density rho_k = rho_i and
+            # velocity 0 (no-slip viscosity), with the pressure extrapolated from the fluid (phase 2b, Adami et al.
+            # 2012); the fluid particle's own pressure enters as max(p_i, 0): walls push, never pull.
             p_i_push = wp.max(p_i, 0.0)
             rho_wall = rho_i
             if wp.static(not mirrored):
@@ -178,7 +216,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
                 if r < h:
                     grad_w = wp.static(kf.grad_w)(x_ik, r, h)
                     m_k = rho_wall * boundary_volumes[k]
-                    p_wall = wp.max(p_i - rho_i * wp.dot(g, x_ik), 0.0)
+                    p_wall = boundary_pressures[k]
                     if wp.static(monaghan_pressure):
                         a -= (m_k * (p_i_push + p_wall) / (rho_i * rho_i)) * grad_w
                     else:
@@ -331,6 +369,8 @@ class WCSPHSolver:
         continuity = cfg.density == "continuity"
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
+        self._wall_pressure_kernel = make_wall_pressure_kernel(cfg) if model.boundary_count else None
+        self.boundary_pressures = wp.zeros(model.boundary_count, dtype=wp.float32, device=device)
         self._acceleration_kernel = make_acceleration_kernel(cfg)
         self._integrate_kernel = make_integrate_kernel(cfg)
         self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
@@ -369,11 +409,16 @@ class WCSPHSolver:
         m = self.model
         c = m.coefficients
         bgrid, bpos, bvol = self._boundary_args()
+        if self._wall_pressure_kernel is not None:
+            wp.launch(self._wall_pressure_kernel, dim=m.boundary_count, device=m.device,
+                      inputs=[self.grid.id, state.positions, state.densities, state.pressures, m.boundary_positions,
+                              m.support_radius, c.gravity, self.boundary_pressures])
         self.max_speed.zero_()
         self.max_acceleration.zero_()
         wp.launch(self._acceleration_kernel, dim=state.particle_count, device=m.device,
                   inputs=[self.grid.id, state.positions, state.velocities, state.masses, state.densities,
-                          state.pressures, bgrid, bpos, bvol, m.support_radius, m.rest_density, m.speed_of_sound,
+                          state.pressures, bgrid, bpos, bvol, self.boundary_pressures, m.support_radius,
+                          m.rest_density, m.speed_of_sound,
                           c.gravity, c.kinematic_viscosity, c.alpha, self.external_accelerations, self.accelerations,
                           self.max_speed, self.max_acceleration])
 
