@@ -330,7 +330,7 @@ def main(argv=None) -> int:
         from .errors import SimulationDiverged
 
         if isinstance(e, SimulationDiverged):
-            print(f"{PROG}: error: the simulation diverged: {e}", file=sys.stderr)
+            print(f"{PROG}: error: {e}", file=sys.stderr)
             return 1
         raise
 

@@ -65,6 +65,10 @@ class Numerics:
         max_dt: upper bound of the time step in s.
         boundary_density: how wall particles enter the density sum: ``"mirrored"`` (default: the fluid particle's
             own density, rho_i = sum_f m W / (1 - sum_b V_b W)) or ``"akinci2012"`` (rho0 V_b, Akinci 2012 Eq. 6).
+        gradient_correction: scale every kernel gradient by 1 / (lattice moment -sum_j V0 x_ij (x) grad W_ij / dim),
+            a constant that makes the resting lattice reproduce linear fields' gradients exactly (like the particle
+            mass makes it sum to rho0); without it the pressure gradient is 6 % weak at h = 2 dx (Wendland C2).
+            Set False for the seed's formulas verbatim.
     """
 
     solver: str = "wcsph"
@@ -82,6 +86,7 @@ class Numerics:
     viscous_factor: float = 0.125
     max_dt: float = 1.0e-2
     boundary_density: str = "mirrored"
+    gradient_correction: bool = True
 
     def validated(self, dim: int) -> "Numerics":
         check_choice("solver", self.solver, SOLVERS)

@@ -58,6 +58,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -407,3 +408,38 @@ def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
     out = wp.zeros(rows, dtype=wp.float64, device="cpu")
     wp.launch(_LATTICE_KERNELS[(name, dim)], dim=rows, inputs=[n, spacing, h, out], device="cpu")
     return float(np.sum(out.numpy(), dtype=np.float64))
+
+
+@functools.cache
+def _make_gradient_eval_kernel(name: str, dim: int):
+    kf = kernel_functions(name, dim)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def gradient_eval(offsets: wp.array(dtype=wp.vec3), h: float, out: wp.array(dtype=wp.vec3)):
+        t = wp.tid()
+        x = offsets[t]
+        out[t] = wp.static(kf.grad_w)(x, wp.length(x), h)
+
+    return gradient_eval
+
+
+def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> float:
+    """``-(1/dim) trace sum_j V0 x_j (outer) grad W(x_j)`` over the infinite lattice of ``spacing`` (x_j = x_i - x_j
+    offsets), with the particle volume V0 = 1 / ``lattice_kernel_sum`` the solver uses; dimensionless. The continuous
+    value is 1; at small h/spacing the lattice sum falls short (0.94 for Wendland C2 at h = 2 dx in 2D), and a gradient
+    scaled by its inverse reproduces a linear field's gradient exactly on the resting lattice, as the particle mass
+    does for density."""
+    name, dim = _check_name_dim(name, dim)
+    n = int(math.floor(h / spacing))
+    axes = [np.arange(-n, n + 1) * spacing] * dim
+    grids = np.meshgrid(*axes, indexing="ij")
+    offsets = np.zeros((grids[0].size, 3), dtype=np.float32)
+    for a in range(dim):
+        offsets[:, a] = grids[a].ravel()
+    offsets_wp = wp.array(offsets, dtype=wp.vec3, device="cpu")
+    out = wp.zeros(len(offsets), dtype=wp.vec3, device="cpu")
+    wp.launch(_make_gradient_eval_kernel(name, dim), dim=len(offsets), inputs=[offsets_wp, float(h), out], device="cpu")
+    grads = out.numpy().astype(np.float64)
+    volume = 1.0 / lattice_kernel_sum(name, dim, h, spacing)
+    moment = np.einsum("ia,ia->", offsets.astype(np.float64)[:, :dim], grads[:, :dim]) * volume
+    return float(-moment / dim)

@@ -38,6 +38,8 @@ class Model:
         rest_density: rho0 in kg/m^3
         speed_of_sound: c0 in m/s
         particle_volume: V0 = 1 / sum_lattice W in m^dim: the volume of one lattice particle for this kernel and h/dx
+        gradient_scale: 1 / lattice_gradient_moment (dimensionless; 1 with ``gradient_correction=False``): every
+            kernel gradient is multiplied by it, so the resting lattice reproduces a linear field's gradient exactly
         numerics: the validated ``Numerics``
         config: the ``SolverConfig`` kernels are compiled for
         coefficients: ``Coefficients`` (device arrays)
@@ -49,7 +51,8 @@ class Model:
         device: the Warp device
     """
 
-    def __init__(self, *, dim, spacing, support_radius, rest_density, speed_of_sound, particle_volume, numerics: Numerics,
+    def __init__(self, *, dim, spacing, support_radius, rest_density, speed_of_sound, particle_volume, gradient_scale,
+                 numerics: Numerics,
                  config: SolverConfig, coefficients: Coefficients, boundary_positions: np.ndarray,
                  boundary_volumes: np.ndarray, domain, grid_dims, device):
         self.dim = dim
@@ -58,6 +61,7 @@ class Model:
         self.rest_density = float(rest_density)
         self.speed_of_sound = float(speed_of_sound)
         self.particle_volume = float(particle_volume)
+        self.gradient_scale = float(gradient_scale)
         self.numerics = numerics
         self.config = config
         self.coefficients = coefficients

@@ -13,7 +13,7 @@ from ._checks import check_box, check_non_negative, check_positive, check_vector
 from .config import Numerics, SolverConfig
 from .eos import density_at_pressure, stiffness_from_speed_of_sound
 from .grid import grid_dimensions
-from .kernels import lattice_kernel_sum
+from .kernels import lattice_gradient_moment, lattice_kernel_sum
 from .model import Coefficients, Model
 from .state import State
 
@@ -164,6 +164,7 @@ class Scene:
         dx = self.spacing
         h = num.support_ratio * dx
         volume = 1.0 / lattice_kernel_sum(num.kernel, self.dim, h, dx)  # V0, m^dim
+        gradient_scale = 1.0 / lattice_gradient_moment(num.kernel, self.dim, h, dx) if num.gradient_correction else 1.0
         rho0 = self.rest_density
         c0 = num.c0
         if c0 is None:
@@ -228,7 +229,7 @@ class Scene:
             alpha=wp.array([num.alpha], dtype=wp.float32, device=wp_device),
             gravity=wp.array([wp.vec3(*g)], dtype=wp.vec3, device=wp_device))
         model = Model(dim=self.dim, spacing=dx, support_radius=h, rest_density=rho0, speed_of_sound=c0,
-                      particle_volume=volume, numerics=num, config=config, coefficients=coefficients,
+                      particle_volume=volume, gradient_scale=gradient_scale, numerics=num, config=config, coefficients=coefficients,
                       boundary_positions=boundary_positions, boundary_volumes=boundary_volumes, domain=domain,
                       grid_dims=grid_dimensions(extent_lo, extent_hi, h, self.dim), device=wp_device)
         state = State.from_numpy(positions, velocities, masses, np.arange(n), device=wp_device)

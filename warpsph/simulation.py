@@ -9,7 +9,9 @@ import time as _time
 import numpy as np
 import warp as wp
 
+from . import guard as _guard
 from ._checks import check_positive
+from .errors import SimulationDiverged
 from .model import Model
 from .solvers.wcsph import WCSPHSolver
 from .state import State
@@ -36,6 +38,13 @@ class Simulation:
         self.state = state
         self._next = state.clone()
         self.clock = Clock(model.device)
+        self._guard_flags = wp.zeros(1, dtype=wp.int32, device=model.device)
+        self._guard_speed = wp.zeros(1, dtype=wp.float32, device=model.device)
+        self.frame = 0
+        #: speed in m/s above which the divergence guard stops the run (WCSPH flow stays well below c0)
+        self.speed_limit = 2.0 * model.speed_of_sound
+        #: time step in s below which the run counts as diverged (a collapsing CFL step means exploding forces)
+        self.min_dt = 1e-4 * model.numerics.cfl * model.smoothing_length / model.speed_of_sound
 
     # ---- time -----------------------------------------------------------------------------------------------
     @property
@@ -76,14 +85,48 @@ class Simulation:
                 if now >= end_time:
                     return
                 dt = self.last_dt
+                if not (math.isfinite(now) and math.isfinite(dt)) or 0.0 < dt < self.min_dt:
+                    raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time "
+                                             f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
+                                             f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
                 batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
                 for _ in range(batch):
-                    self.substep()
+                    self._clocked_substep()
 
     def substep(self) -> None:
-        """One CFL substep (a no-op once the clock's end time is reached)."""
+        """One CFL substep, not clipped to any frame end."""
+        self.clock.end_time.fill_(math.inf)
+        self._clocked_substep()
+
+    def _clocked_substep(self) -> None:
+        """One CFL substep against the clock's end time (a no-op once it is reached)."""
         self.solver.step(self.state, self._next, None, clock=self.clock)
         self.state, self._next = self._next, self.state
+
+    def check_divergence(self) -> None:
+        """The divergence guard: raises ``SimulationDiverged`` naming the time, frame and quantity if any particle
+        has a non-finite position or velocity, a speed above ``speed_limit`` (m/s) or left the tank and its walls."""
+        m = self.model
+        self._guard_flags.zero_()
+        self._guard_speed.zero_()
+        if m.domain_lower is not None:
+            pad = (m.support_radius + m.spacing)
+            lo = wp.vec3(*[m.domain_lower[a] - (pad if a < m.dim else 1.0) for a in range(3)])
+            hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
+        else:
+            lo = hi = wp.vec3(0.0)
+        wp.launch(_guard.check_particles, dim=self.fluid_count, device=m.device,
+                  inputs=[self.state.positions, self.state.velocities, float(self.speed_limit), lo, hi,
+                          int(m.domain_lower is not None), self._guard_flags, self._guard_speed])
+        flags = int(self._guard_flags.numpy()[0])
+        if flags:
+            failed = [name for bit, name in _guard.QUANTITY_NAMES.items() if flags & bit]
+            quantity = failed[0]
+            t = self.time
+            raise SimulationDiverged(
+                f"simulation diverged at t = {t:.6g} s (frame {self.frame}): {', '.join(failed)} "
+                f"(largest finite speed {float(self._guard_speed.numpy()[0]):.3g} m/s, limit {self.speed_limit:.3g} m/s)."
+                f" Try a smaller cfl, a larger c0 or alpha.", time=t, frame=self.frame, quantity=quantity)
 
     # ---- outputs (numpy, fluid particles, sorted by id) -----------------------------------------------------
     def _order(self) -> np.ndarray:
@@ -139,8 +182,10 @@ class Simulation:
         steps0 = self.substeps
         try:
             for frame in range(n_frames + 1):
+                self.frame = frame
                 if frame > 0:
                     self.advance_to(start_time + frame / fps)
+                self.check_divergence()
                 if writer is not None:
                     self._write_frame(writer, frame, attributes)
                 if on_frame is not None:

@@ -160,6 +160,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
         boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
         boundary_pressures: wp.array(dtype=wp.float32),  # Pa, (Nb,)
         h: float,  # support radius, m
+        grad_scale: float,  # lattice gradient correction (Model.gradient_scale), dimensionless
         rest_density: float,  # kg/m^3
         c0: float,  # m/s
         gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
@@ -187,7 +188,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
                 x_ij = x_i - positions[j]
                 r = wp.length(x_ij)
                 if r < h:
-                    grad_w = wp.static(kf.grad_w)(x_ij, r, h)
+                    grad_w = grad_scale * wp.static(kf.grad_w)(x_ij, r, h)
                     m_j = masses[j]
                     rho_j = densities[j]
                     p_j = pressures[j]
@@ -214,7 +215,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
                 x_ik = x_i - boundary_positions[k]
                 r = wp.length(x_ik)
                 if r < h:
-                    grad_w = wp.static(kf.grad_w)(x_ik, r, h)
+                    grad_w = grad_scale * wp.static(kf.grad_w)(x_ik, r, h)
                     m_k = rho_wall * boundary_volumes[k]
                     p_wall = boundary_pressures[k]
                     if wp.static(monaghan_pressure):
@@ -300,6 +301,7 @@ def make_continuity_kernel(cfg: SolverConfig):
         boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
         boundary_volumes: wp.array(dtype=wp.float32),  # m^dim, (Nb,)
         h: float,  # support radius, m
+        grad_scale: float,  # lattice gradient correction, dimensionless
         dt: wp.array(dtype=wp.float32),  # (1,), s
         domain_lower: wp.vec3,  # m
         domain_upper: wp.vec3,  # m
@@ -318,13 +320,13 @@ def make_continuity_kernel(cfg: SolverConfig):
                 x_ij = x_i - positions_in[j]
                 r = wp.length(x_ij)
                 if r < h:
-                    drho += masses[j] * wp.dot(v_i - velocities_out[j], wp.static(kf.grad_w)(x_ij, r, h))
+                    drho += masses[j] * wp.dot(v_i - velocities_out[j], grad_scale * wp.static(kf.grad_w)(x_ij, r, h))
         if wp.static(cfg.has_boundary):
             for k in wp.hash_grid_query(boundary_grid, x_i, h):
                 x_ik = x_i - boundary_positions[k]
                 r = wp.length(x_ik)
                 if r < h:
-                    drho += rho_i * boundary_volumes[k] * wp.dot(v_i, wp.static(kf.grad_w)(x_ik, r, h))
+                    drho += rho_i * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
         step = dt[0]
         densities_out[i] = rho_i + step * drho
         x = x_i + step * v_i
@@ -418,7 +420,7 @@ class WCSPHSolver:
         wp.launch(self._acceleration_kernel, dim=state.particle_count, device=m.device,
                   inputs=[self.grid.id, state.positions, state.velocities, state.masses, state.densities,
                           state.pressures, bgrid, bpos, bvol, self.boundary_pressures, m.support_radius,
-                          m.rest_density, m.speed_of_sound,
+                          m.gradient_scale, m.rest_density, m.speed_of_sound,
                           c.gravity, c.kinematic_viscosity, c.alpha, self.external_accelerations, self.accelerations,
                           self.max_speed, self.max_acceleration])
 
@@ -459,5 +461,5 @@ class WCSPHSolver:
             bgrid, bpos, bvol = self._boundary_args()
             wp.launch(self._continuity_kernel, dim=state_in.particle_count, device=m.device,
                       inputs=[self.grid.id, state_in.positions, state_out.velocities, state_in.masses,
-                              state_in.densities, bgrid, bpos, bvol, m.support_radius, dt_array, lower, upper,
+                              state_in.densities, bgrid, bpos, bvol, m.support_radius, m.gradient_scale, dt_array, lower, upper,
                               state_out.positions, state_out.densities, self.clamp_count])

@@ -1,0 +1,120 @@
+"""The command line (warpsph.cli): tiny 2D dam breaks on the CPU, run in-process through ``main``."""
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from warpsph import cli
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DAM_BREAK = str(ROOT / "scenes" / "dam_break.py")
+TINY = ["--set", "spacing=0.02", "dim=2", "--duration", "0.02", "--fps", "100", "--device", "cpu"]
+TINY_FRAMES = 3  # duration * fps + 1
+
+
+def run_cli(capsys, *args):
+    rc = cli.main(["run", DAM_BREAK, *TINY, *args])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_run_writes_usd_and_prints_summary(tmp_path, capsys):
+    from warpsph.usd import read_frames
+
+    out_path = tmp_path / "dam.usdc"
+    rc, out, err = run_cli(capsys, "--out", str(out_path), "--attributes", "density,pressure,speed")
+    assert rc == 0, err
+    assert out_path.is_file()
+    frames = read_frames(out_path)
+    assert len(frames) == TINY_FRAMES
+    assert len(frames[0]["positions"]) == 50  # (0.1 / 0.02) x (0.2 / 0.02) fluid particles
+    for name in ("density", "pressure", "speed"):
+        assert name in frames[-1]
+    for label in ("particles:", "boundary particles:", "substeps:", "frames:", "wall time:",
+                  "simulated s per wall s", "clamped particles:", "output:", "device:"):
+        assert label in out, label
+    assert "frames:             3" in out
+    assert str(out_path) in out
+    assert "cpu" in out
+    assert "frame 2/2" in err  # the progress bar (not --quiet)
+
+
+def test_default_output_is_scene_stem_in_cwd(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(capsys, "--quiet")
+    assert rc == 0, err
+    assert (tmp_path / "dam_break.usdc").is_file()
+    assert "frame 2/2" not in err  # --quiet: no progress bar
+
+
+def test_out_none_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(capsys, "--out", "none", "--quiet", "--numerics", "kernel=cubic", "alpha=0.05")
+    assert rc == 0, err
+    assert list(tmp_path.iterdir()) == []
+    assert "output:             none" in out
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--duration", "-1"], ["--duration", "positive"]),
+    (["--fps", "0"], ["--fps", "positive"]),
+    (["--set", "nonsense=1"], ["--set", "nonsense", "allowed", "spacing", "height_ratio"]),
+    (["--device", "cuda:99"], ["--device", "cuda:99", "cpu"]),
+    (["--numerics", "kernel=bogus"], ["--numerics", "kernel", "bogus"]),
+    (["--numerics", "nope=1"], ["--numerics", "nope", "allowed"]),
+    (["--set", "height_ratio=-1"], ["make_scene(", "height_ratio=-1", "--set"]),  # ValueError from warpsph
+    (["--set", "spacing=0.5"], ["--set", "spacing", "more than once"]),
+    (["--out", "cache.txt"], ["out", ".usdc"]),
+    (["--attributes", "density,colour"], ["--attributes", "colour"]),
+    (["--set", "spacing"], ["--set", "name=value"]),
+])
+def test_bad_options_exit_2_with_message(tmp_path, capsys, monkeypatch, args, words):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(capsys, *args)
+    assert rc == 2
+    assert err.startswith("warpsph: error: ") or "\nwarpsph: error: " in err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+    assert list(tmp_path.iterdir()) == []  # validated before anything is written
+
+
+def test_bad_scene_files(tmp_path, capsys):
+    assert cli.main(["run", str(tmp_path / "missing.py")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    script = tmp_path / "empty_scene.py"
+    script.write_text("x = 1\n")
+    assert cli.main(["run", str(script), "--out", "none"]) == 2
+    assert "make_scene" in capsys.readouterr().err
+    script.write_text("def make_scene():\n    return 42\n")
+    assert cli.main(["run", str(script), "--out", "none"]) == 2
+    assert "warpsph.Scene" in capsys.readouterr().err
+
+
+def test_parse_value():
+    assert cli.parse_value("0.02") == 0.02
+    assert cli.parse_value("2") == 2
+    assert cli.parse_value("True") is True
+    assert cli.parse_value("None") is None
+    assert cli.parse_value("(0.0, -9.81)") == (0.0, -9.81)
+    assert cli.parse_value("cubic") == "cubic"
+    assert cli.parse_assignments(["a=1", "b=x y"], "--set") == {"a": 1, "b": "x y"}
+
+
+def test_info_without_pxr(capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pxr", None)  # makes `import pxr` raise ImportError
+    assert cli.main(["info"]) == 0
+    out = capsys.readouterr().out
+    assert "usd-core not installed" in out
+    assert "warp" in out and "numpy" in out and "cpu" in out
+
+
+def test_python_m_warpsph_info():
+    res = subprocess.run([sys.executable, "-m", "warpsph", "info"], capture_output=True, text=True, timeout=120,
+                         cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    for word in ("python", "warp", "numpy", "usd-core", "devices:", "cpu"):
+        assert word in res.stdout, word
+    assert "Traceback" not in res.stderr

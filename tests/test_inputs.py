@@ -1,0 +1,191 @@
+"""Bad inputs to the scripting API raise ValueError naming the offending parameter.
+
+Every test takes the ``device`` fixture; the ones that build a simulation build it on that device. No check may
+let a substep run first (``run`` with a bad ``out`` is checked for that).
+"""
+
+import pytest
+
+import warpsph as ws
+
+
+def tank_scene(dim=2, spacing=0.01):
+    """A small valid scene: tank 0.05^dim m, half filled."""
+    scene = ws.Scene(dim=dim, spacing=spacing)
+    scene.add_tank((0.0,) * dim, (0.05,) * dim)
+    scene.add_fluid_block((0.0,) * dim, (0.05,) + (0.025,) + (0.05,) * (dim - 2))
+    return scene
+
+
+# ---- Scene(...) ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("dim", [4, 1, 0, True, 2.5])
+def test_scene_dim(device, dim):
+    with pytest.raises(ValueError, match="dim"):
+        ws.Scene(dim=dim)
+
+
+def test_scene_gravity_wrong_length(device):
+    with pytest.raises(ValueError, match="gravity"):
+        ws.Scene(dim=2, gravity=(0.0, -9.81, 0.0))
+    with pytest.raises(ValueError, match="gravity"):
+        ws.Scene(dim=3, gravity=(0.0, -9.81))
+
+
+@pytest.mark.parametrize("spacing", [0.0, -0.01, float("nan"), float("inf")])
+def test_scene_spacing(device, spacing):
+    with pytest.raises(ValueError, match="spacing"):
+        ws.Scene(spacing=spacing)
+
+
+@pytest.mark.parametrize("rho0", [0.0, -1000.0])
+def test_scene_rest_density(device, rho0):
+    with pytest.raises(ValueError, match="rest_density"):
+        ws.Scene(rest_density=rho0)
+
+
+# ---- geometry -----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tank_wrong_length(device, dim):
+    scene = ws.Scene(dim=dim)
+    with pytest.raises(ValueError, match="lower"):
+        scene.add_tank((0.0,) * (dim + 1), (1.0,) * dim)
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_tank((0.0,) * dim, (1.0,) * (dim - 1))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_tank_upper_not_above_lower(device, dim):
+    scene = ws.Scene(dim=dim)
+    bad = (1.0,) * (dim - 1) + (0.0,)
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_tank((0.0,) * dim, bad)  # upper == lower on the last axis
+    bad = (1.0,) * (dim - 1) + (-0.5,)
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_tank((0.0,) * dim, bad)  # upper < lower
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fluid_block_wrong_length(device, dim):
+    scene = ws.Scene(dim=dim)
+    with pytest.raises(ValueError, match="lower"):
+        scene.add_fluid_block((0.0,) * (dim - 1), (0.1,) * dim)
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_fluid_block((0.0,) * dim, (0.1,) * (dim + 1))
+    with pytest.raises(ValueError, match="velocity"):
+        scene.add_fluid_block((0.0,) * dim, (0.1,) * dim, velocity=(1.0,) * (dim + 1))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fluid_block_upper_not_above_lower(device, dim):
+    scene = ws.Scene(dim=dim)
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_fluid_block((0.0,) * dim, (0.1,) * (dim - 1) + (0.0,))
+    with pytest.raises(ValueError, match="upper"):
+        scene.add_fluid_block((0.1,) * dim, (0.0,) * dim)
+
+
+def test_fluid_block_outside_tank(device):
+    # tank first, then a block sticking out of it
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.1, 0.1))
+    with pytest.raises(ValueError, match="tank"):
+        scene.add_fluid_block((0.05, 0.0), (0.15, 0.05))
+    with pytest.raises(ValueError, match="tank"):
+        scene.add_fluid_block((-0.02, 0.0), (0.05, 0.05))
+    assert scene.fluid_blocks == []
+    # block first, then a tank that does not contain it
+    scene = ws.Scene(dim=3, spacing=0.01)
+    scene.add_fluid_block((0.0, 0.0, 0.0), (0.1, 0.1, 0.1))
+    with pytest.raises(ValueError, match="tank"):
+        scene.add_tank((0.0, 0.0, 0.0), (0.2, 0.2, 0.05))
+
+
+def test_fluid_block_overlaps_obstacle(device):
+    # obstacle first, then a fluid block over it
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.2, 0.2))
+    scene.add_obstacle_box((0.05, 0.0), (0.1, 0.05))
+    with pytest.raises(ValueError, match="obstacle"):
+        scene.add_fluid_block((0.0, 0.0), (0.08, 0.1))
+    assert scene.fluid_blocks == []
+    # fluid block first, then an obstacle inside it
+    scene = ws.Scene(dim=3, spacing=0.01)
+    scene.add_tank((0.0, 0.0, 0.0), (0.2, 0.2, 0.2))
+    scene.add_fluid_block((0.0, 0.0, 0.0), (0.1, 0.1, 0.1))
+    with pytest.raises(ValueError, match="obstacle"):
+        scene.add_obstacle_box((0.02, 0.02, 0.02), (0.05, 0.05, 0.05))
+    assert scene.obstacles == []
+    # touching faces is not an overlap
+    scene.add_obstacle_box((0.1, 0.0, 0.0), (0.15, 0.05, 0.05))
+
+
+# ---- build(...) ---------------------------------------------------------------------------------------------
+def test_build_without_fluid(device):
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.1, 0.1))
+    with pytest.raises(ValueError, match="fluid"):
+        scene.build(device=device)
+
+
+@pytest.mark.parametrize("name", ["solver", "kernel", "state_equation", "pressure_force", "density",
+                                  "boundary_density"])
+def test_build_unknown_choice(device, name):
+    with pytest.raises(ValueError, match=name):
+        tank_scene().build(device=device, **{name: "no_such_thing"})
+
+
+def test_build_unknown_keyword(device):
+    with pytest.raises(ValueError, match="support_radius"):
+        tank_scene().build(device=device, support_radius=0.02)  # the keyword is support_ratio
+
+
+@pytest.mark.parametrize("name", ["c0", "stiffness", "cfl", "max_dt", "support_ratio"])
+def test_build_non_positive_number(device, name):
+    with pytest.raises(ValueError, match=name):
+        tank_scene().build(device=device, **{name: 0.0})
+
+
+@pytest.mark.parametrize("bad", ["cuda:7", "tpu", "gpu0"])
+def test_build_unknown_device(device, bad):
+    with pytest.raises(ValueError, match="device"):
+        tank_scene().build(device=bad)
+
+
+def test_c0_not_inferable(device):
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, 0.0))
+    scene.add_fluid_block((0.0, 0.0), (0.05, 0.05))
+    with pytest.raises(ValueError, match="c0"):
+        scene.build(device=device)
+    scene.build(device=device, c0=10.0)  # fine once given
+
+
+# ---- Simulation.advance / run ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("duration", [0.0, -0.01])
+def test_advance_non_positive(device, duration):
+    sim = tank_scene().build(device=device)
+    with pytest.raises(ValueError, match="duration"):
+        sim.advance(duration)
+    assert sim.substeps == 0 and sim.time == 0.0
+
+
+def test_run_bad_duration_and_fps(device):
+    sim = tank_scene().build(device=device)
+    with pytest.raises(ValueError, match="duration"):
+        sim.run(duration=0, progress=False)
+    with pytest.raises(ValueError, match="duration"):
+        sim.run(duration=-1.0, progress=False)
+    with pytest.raises(ValueError, match="fps"):
+        sim.run(duration=0.1, fps=0, progress=False)
+    with pytest.raises(ValueError, match="fps"):
+        sim.run(duration=0.1, fps=-30.0, progress=False)
+    assert sim.substeps == 0
+
+
+def test_run_bad_output_extension(device, tmp_path):
+    sim = tank_scene().build(device=device)
+    target = tmp_path / "x.txt"
+    with pytest.raises(ValueError, match="out"):
+        sim.run(duration=0.1, out=str(target), progress=False)
+    assert sim.substeps == 0, "run must reject the output path before taking any substep"
+    assert sim.time == 0.0
+    assert not target.exists()

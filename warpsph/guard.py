@@ -1,0 +1,39 @@
+"""Divergence guard: a cheap on-device check of the particle state, read by the host once per frame."""
+
+from __future__ import annotations
+
+import warp as wp
+
+NON_FINITE = 1
+RUNAWAY_SPEED = 2
+ESCAPED = 4
+
+QUANTITY_NAMES = {NON_FINITE: "non-finite position or velocity", RUNAWAY_SPEED: "speed",
+                  ESCAPED: "position outside the domain"}
+
+
+@wp.kernel
+def check_particles(
+    positions: wp.array(dtype=wp.vec3),  # m, (N,)
+    velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
+    speed_limit: float,  # m/s
+    domain_lower: wp.vec3,  # m (the tank's interior grown by the wall thickness)
+    domain_upper: wp.vec3,  # m
+    check_domain: int,
+    flags: wp.array(dtype=wp.int32),  # (1,), bitwise OR of the failures found
+    worst_speed: wp.array(dtype=wp.float32),  # (1,), m/s, atomic max
+):
+    i = wp.tid()
+    x = positions[i]
+    v = velocities[i]
+    s = wp.length(v)
+    if not (wp.isfinite(x) and wp.isfinite(v)):
+        wp.atomic_or(flags, 0, NON_FINITE)
+        return
+    wp.atomic_max(worst_speed, 0, s)
+    if s > speed_limit:
+        wp.atomic_or(flags, 0, RUNAWAY_SPEED)
+    if check_domain != 0:
+        for a in range(3):
+            if x[a] < domain_lower[a] or x[a] > domain_upper[a]:
+                wp.atomic_or(flags, 0, ESCAPED)
