@@ -92,6 +92,7 @@ class Simulation:
                 batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
                 for _ in range(batch):
                     self._clocked_substep()
+                self.check_divergence()  # on the device; the host reads one flag per batch of substeps
 
     def substep(self) -> None:
         """One CFL substep, not clipped to any frame end."""
@@ -160,10 +161,11 @@ class Simulation:
 
     # ---- frames ---------------------------------------------------------------------------------------------
     def run(self, duration: float, fps: float = 30.0, out=None, *, attributes=(), progress: bool = True,
-            on_frame=None, usd_mode: str = "auto") -> dict:
+            on_frame=None, usd_mode: str = "auto", vtk_out=None) -> dict:
         """Simulates ``duration`` s, writing ``fps`` frames per second (frame 0 is the start) to the USD cache
         ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle primvars ("density",
-        "pressure", "speed"). ``on_frame(sim, frame)`` is called after each frame. Returns a summary dict."""
+        "pressure", "speed"). ``vtk_out`` (a .pvd path) also writes the frames for ParaView. ``on_frame(sim, frame)`` is
+        called after each frame. Returns a summary dict."""
         duration = check_positive("duration", duration, "s")
         fps = check_positive("fps", fps, "1/s")
         from . import usd as _usd
@@ -176,6 +178,12 @@ class Simulation:
                 colliders=self._colliders(_usd), attributes=tuple(attributes), mode=usd_mode,
                 expected_frames=int(round(duration * fps)) + 1, expected_particles=self.fluid_count,
                 dim=self.model.dim)
+        writers = [writer] if writer is not None else []
+        if vtk_out is not None:
+            from . import vtk as _vtk
+
+            writers.append(_vtk.VtkSeriesWriter(_vtk.check_pvd_path(vtk_out), fps=fps, attributes=tuple(attributes),
+                                                dim=self.model.dim))
         start_time = self.time
         n_frames = int(round(duration * fps))
         wall0 = _time.perf_counter()
@@ -186,15 +194,15 @@ class Simulation:
                 if frame > 0:
                     self.advance_to(start_time + frame / fps)
                 self.check_divergence()
-                if writer is not None:
-                    self._write_frame(writer, frame, attributes)
+                if writers:
+                    self._write_frame(writers, frame, attributes)
                 if on_frame is not None:
                     on_frame(self, frame)
                 if progress:
                     _progress(frame, n_frames, self.time, self.substeps - steps0, _time.perf_counter() - wall0)
         finally:
-            if writer is not None:
-                writer.close()
+            for w in writers:
+                w.close()
             if progress:
                 sys.stderr.write("\n")
         summary = {"particles": self.fluid_count, "boundary_particles": self.model.boundary_count,
@@ -204,7 +212,7 @@ class Simulation:
                    "device": str(self.model.device)}
         return summary
 
-    def _write_frame(self, writer, frame: int, attributes) -> None:
+    def _write_frame(self, writers, frame: int, attributes) -> None:
         s = self.state
         extra = {}
         if "density" in attributes or "pressure" in attributes:
@@ -216,7 +224,9 @@ class Simulation:
         vel = s.velocities.numpy()
         if "speed" in attributes:
             extra["speed"] = np.linalg.norm(vel, axis=1).astype(np.float32)
-        writer.write_frame(frame, s.positions.numpy(), vel, s.ids.numpy().astype(np.int64), extra)
+        pos, ids = s.positions.numpy(), s.ids.numpy().astype(np.int64)
+        for w in writers:
+            w.write_frame(frame, pos, vel, ids, extra)
 
     def _up_axis(self) -> str:
         g = self.model.coefficients.gravity.numpy()[0]

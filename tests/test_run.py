@@ -1,0 +1,70 @@
+"""Simulation.run end to end: the USD cache holds the simulation's arrays; interruptions and divergence leave every
+completed frame readable."""
+
+import numpy as np
+import pytest
+
+import warpsph as ws
+from warpsph.usd import read_frames
+
+
+def small_dam_break(device, **numerics):
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -9.81))
+    scene.add_tank((0.0, 0.0), (0.3, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.2))
+    return scene.build(device=device, **numerics)
+
+
+def test_run_cache_matches_simulation(device, tmp_path):
+    sim = small_dam_break(device)
+    seen = []
+
+    def record(s, frame):
+        seen.append((s.ids(), s.positions(), s.velocities()))
+
+    out = tmp_path / "run.usda"
+    summary = sim.run(duration=0.1, fps=50, out=out, attributes=("speed",), progress=False, on_frame=record,
+                      vtk_out=tmp_path / "run.pvd")
+    frames = read_frames(out)
+    assert summary["frames"] == len(frames) == 6 and summary["clamped"] == 0
+    assert [f["time_code"] for f in frames] == [0, 1, 2, 3, 4, 5]
+    for frame, (ids, pos, vel) in zip(frames, seen):
+        order = np.argsort(frame["ids"])
+        np.testing.assert_array_equal(frame["ids"][order], ids)
+        np.testing.assert_allclose(frame["positions"][order][:, :2], pos, atol=1e-7)
+        np.testing.assert_allclose(frame["velocities"][order][:, :2], vel, atol=1e-7)
+        np.testing.assert_allclose(frame["speed"][order], np.linalg.norm(vel, axis=1), rtol=1e-5, atol=1e-7)
+        assert np.all(frame["positions"][:, 2] == 0.0)
+    assert (tmp_path / "run.pvd").exists()
+
+
+def test_exception_in_frame_callback_leaves_completed_frames(device, tmp_path):
+    sim = small_dam_break(device)
+
+    def stop_at_3(s, frame):
+        if frame == 3:
+            raise KeyboardInterrupt("user stopped")
+
+    out = tmp_path / "interrupted.usdc"
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(duration=0.2, fps=50, out=out, progress=False, on_frame=stop_at_3)
+    frames = read_frames(out)
+    assert len(frames) == 4  # frames 0..3 were written before the callback raised
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_divergence_guard_stops_unstable_run(device, tmp_path):
+    sim = small_dam_break(device, cfl=3.0, force_factor=3.0)
+    out = tmp_path / "diverged.usdc"
+    with pytest.raises(ws.SimulationDiverged) as info:
+        sim.run(duration=0.5, fps=30, out=out, progress=False)
+    assert info.value.frame == 1  # caught within the first frame
+    assert info.value.quantity
+    assert "diverged" in str(info.value) and "frame 1" in str(info.value)
+    assert len(read_frames(out)) == 1  # the initial frame is kept
+
+
+def test_stable_defaults_pass_the_guard(device):
+    sim = small_dam_break(device)
+    sim.advance(0.05)
+    sim.check_divergence()
