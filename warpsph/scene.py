@@ -63,7 +63,7 @@ class Scene:
         lo, hi = check_box("lower", lower, "upper", upper, self.dim)
         self.tank = Box(lo, hi)
         for block in self.fluid_blocks:
-            self._check_block_in_tank(block)
+            self._check_block_in_tank(block, caller="add_tank")
         return self
 
     def add_fluid_block(self, lower, upper, velocity=None) -> "Scene":
@@ -87,26 +87,26 @@ class Scene:
         lo, hi = check_box("lower", lower, "upper", upper, self.dim)
         box = Box(lo, hi)
         for block in self.fluid_blocks:
-            self._check_no_overlap(block, box)
+            self._check_no_overlap(block, box, caller="add_obstacle_box")
         self.obstacles.append(box)
         return self
 
     def _block_counts(self, lo, hi) -> list[int]:
         return [int(math.floor((hi[a] - lo[a]) / self.spacing + 1e-9)) for a in range(self.dim)]
 
-    def _check_block_in_tank(self, block: FluidBlock) -> None:
+    def _check_block_in_tank(self, block: FluidBlock, caller: str = "add_fluid_block") -> None:
         if self.tank is None:
             return
         tol = 1e-9 * max(1.0, max(abs(v) for v in self.tank.upper))
         for a in range(self.dim):
             if block.lower[a] < self.tank.lower[a] - tol or block.upper[a] > self.tank.upper[a] + tol:
-                raise ValueError(f"add_fluid_block: the block [{block.lower}, {block.upper}] lies outside the tank "
+                raise ValueError(f"{caller}: the fluid block [{block.lower}, {block.upper}] lies outside the tank "
                                  f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; fluid must lie inside the tank")
 
-    def _check_no_overlap(self, block: FluidBlock, obstacle: Box) -> None:
+    def _check_no_overlap(self, block: FluidBlock, obstacle: Box, caller: str = "add_fluid_block") -> None:
         overlap = all(block.lower[a] < obstacle.upper[a] and obstacle.lower[a] < block.upper[a] for a in range(self.dim))
         if overlap:
-            raise ValueError(f"add_fluid_block: the block [{block.lower}, {block.upper}] overlaps the obstacle "
+            raise ValueError(f"{caller}: the fluid block [{block.lower}, {block.upper}] overlaps the obstacle "
                              f"[{obstacle.lower}, {obstacle.upper}]; fluid may not start inside an obstacle")
 
     # ---- particles ------------------------------------------------------------------------------------------
