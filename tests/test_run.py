@@ -68,3 +68,22 @@ def test_stable_defaults_pass_the_guard(device):
     sim = small_dam_break(device)
     sim.advance(0.05)
     sim.check_divergence()
+
+
+@pytest.mark.parametrize("density", ["continuity", "summation"])
+def test_safety_clamp_moves_and_counts_escaping_particle(device, density):
+    """A particle thrown at the floor faster than the walls can stop it is put back on the tank's floor, its velocity
+    into the wall removed, and counted once."""
+    sim = small_dam_break(device, density=density)
+    vel = sim.state.velocities.numpy()
+    pos = sim.state.positions.numpy()
+    bottom = int(np.argmin(pos[:, 1] + pos[:, 0]))  # the particle in the corner at x = y = dx/2
+    vel[bottom] = (0.0, -100.0, 0.0)  # m/s: 0.1 m in one step of 1 ms, far through the floor
+    sim.state.velocities.assign(vel)
+    out = sim.state.clone()
+    sim.solver.step(sim.state, out, 1.0e-3)
+    after = out.positions.numpy()
+    assert sim.clamped_count == 1
+    assert after[:, 1].min() >= 0.0 and after[bottom, 1] == 0.0
+    if density == "summation":  # the kick-and-drift kernel also removes the velocity into the wall
+        assert out.velocities.numpy()[bottom, 1] >= 0.0
