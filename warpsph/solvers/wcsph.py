@@ -235,6 +235,22 @@ def make_acceleration_kernel(cfg: SolverConfig):
     return acceleration_pass
 
 
+@wp.func
+def clamp_into_domain(x: wp.vec3, lower: wp.vec3, upper: wp.vec3, dim: int,
+                      clamp_count: wp.array(dtype=wp.int32)) -> wp.vec3:
+    """The safety clamp: ``x`` (m) moved into the box [lower, upper] on the first ``dim`` axes; a particle that had to
+    be moved is counted in ``clamp_count[0]``."""
+    inside = x
+    moved = int(0)
+    for axis in range(dim):
+        inside[axis] = wp.clamp(x[axis], lower[axis], upper[axis])
+        if inside[axis] != x[axis]:
+            moved = 1
+    if moved == 1:
+        wp.atomic_add(clamp_count, 0, 1)
+    return inside
+
+
 @functools.cache
 def make_integrate_kernel(cfg: SolverConfig):
     """Phase 5: symplectic Euler, and the counted safety clamp into the tank's interior."""
@@ -265,18 +281,13 @@ def make_integrate_kernel(cfg: SolverConfig):
             return
         x = positions_in[i] + step * v
         if wp.static(cfg.has_domain_clamp):
-            clamped = int(0)
+            x_inside = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
             for axis in range(wp.static(cfg.dim)):
-                if x[axis] < domain_lower[axis]:
-                    x[axis] = domain_lower[axis]
+                if x_inside[axis] > x[axis]:  # pushed back in from below: no velocity out of the wall
                     v[axis] = wp.max(v[axis], 0.0)
-                    clamped = 1
-                if x[axis] > domain_upper[axis]:
-                    x[axis] = domain_upper[axis]
+                if x_inside[axis] < x[axis]:
                     v[axis] = wp.min(v[axis], 0.0)
-                    clamped = 1
-            if clamped == 1:
-                wp.atomic_add(clamp_count, 0, 1)
+            x = x_inside
         positions_out[i] = x
         velocities_out[i] = v
 
@@ -331,16 +342,7 @@ def make_continuity_kernel(cfg: SolverConfig):
         densities_out[i] = rho_i + step * drho
         x = x_i + step * v_i
         if wp.static(cfg.has_domain_clamp):
-            clamped = int(0)
-            for axis in range(wp.static(cfg.dim)):
-                if x[axis] < domain_lower[axis]:
-                    x[axis] = domain_lower[axis]
-                    clamped = 1
-                if x[axis] > domain_upper[axis]:
-                    x[axis] = domain_upper[axis]
-                    clamped = 1
-            if clamped == 1:
-                wp.atomic_add(clamp_count, 0, 1)
+            x = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
         positions_out[i] = x
 
     return continuity_drift
