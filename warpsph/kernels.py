@@ -355,36 +355,44 @@ def kernel_functions(name: str, dim: int) -> KernelFunctions:
 # --------------------------------------------------------------------------------------
 # Host helper: kernel sum over an infinite lattice
 # --------------------------------------------------------------------------------------
-def _make_lattice_row_sum_kernel(w_func, dim: int):
-    """Warp kernel: thread t sums W over one row (along the last lattice axis) of the
-    (2n+1)^dim lattice of offsets in [-n, n]^dim, accumulating in float64."""
+@functools.cache
+def _make_lattice_eval_kernel(name: str, dim: int):
+    """Warp kernel: W and grad W at each given lattice offset, with the solver's own ``wp.func``s."""
+    kf = kernel_functions(name, dim)
 
-    @wp.kernel(enable_backward=False)
-    def lattice_row_sum(n: int, spacing: float, h: float, out: wp.array(dtype=wp.float64)):
+    @wp.kernel(enable_backward=False, module="unique")
+    def lattice_eval(offsets: wp.array(dtype=wp.vec3), h: float, w_out: wp.array(dtype=float),
+                     grad_out: wp.array(dtype=wp.vec3)):
         t = wp.tid()
-        m = 2 * n + 1
-        x = float(0.0)
-        y = float(0.0)
-        if wp.static(dim == 3):
-            x = float(t // m - n) * spacing
-            y = float(t % m - n) * spacing
-        else:
-            x = float(t - n) * spacing
-        acc = wp.float64(0.0)
-        for k in range(m):
-            c = float(k - n) * spacing
-            p = wp.vec3(0.0, 0.0, 0.0)
-            if wp.static(dim == 3):
-                p = wp.vec3(x, y, c)
-            else:
-                p = wp.vec3(x, c, 0.0)
-            acc += wp.float64(wp.static(w_func)(wp.length(p), h))
-        out[t] = acc
+        x = offsets[t]
+        r = wp.length(x)
+        w_out[t] = wp.static(kf.w)(r, h)
+        grad_out[t] = wp.static(kf.grad_w)(x, r, h)
 
-    return lattice_row_sum
+    return lattice_eval
 
 
-_LATTICE_KERNELS = {key: _make_lattice_row_sum_kernel(kf.w, kf.dim) for key, kf in _TABLE.items()}
+def _lattice_samples(name: str, dim: int, h: float, spacing: float):
+    """Offsets x (M, dim) in m of the lattice points within [-h, h]^dim (self included) and, at each, W (M,) and
+    grad W (M, dim), evaluated in float32 on device "cpu" and returned as float64 arrays."""
+    name, dim = _check_name_dim(name, dim)
+    h = float(h)
+    spacing = float(spacing)
+    if not (math.isfinite(h) and h > 0.0):
+        raise ValueError(f"h must be a positive finite support radius, got {h!r}")
+    if not (math.isfinite(spacing) and spacing > 0.0):
+        raise ValueError(f"spacing must be a positive finite lattice spacing, got {spacing!r}")
+    n = int(math.floor(h / spacing))
+    grids = np.meshgrid(*[np.arange(-n, n + 1) * spacing] * dim, indexing="ij")
+    offsets = np.zeros((grids[0].size, 3), dtype=np.float32)
+    for a in range(dim):
+        offsets[:, a] = grids[a].ravel()
+    w = wp.zeros(len(offsets), dtype=float, device="cpu")
+    grad = wp.zeros(len(offsets), dtype=wp.vec3, device="cpu")
+    wp.launch(_make_lattice_eval_kernel(name, dim), dim=len(offsets), device="cpu",
+              inputs=[wp.array(offsets, dtype=wp.vec3, device="cpu"), h, w, grad])
+    return (offsets[:, :dim].astype(np.float64), w.numpy().astype(np.float64),
+            grad.numpy()[:, :dim].astype(np.float64))
 
 
 def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
@@ -395,32 +403,8 @@ def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
     (float32 values, float64 accumulation); only offsets within ``h`` contribute.
     Typical use: particle mass ``m = rho0 / lattice_kernel_sum(...)``.
     """
-    name, dim = _check_name_dim(name, dim)
-    h = float(h)
-    spacing = float(spacing)
-    if not (math.isfinite(h) and h > 0.0):
-        raise ValueError(f"h must be a positive finite support radius, got {h!r}")
-    if not (math.isfinite(spacing) and spacing > 0.0):
-        raise ValueError(f"spacing must be a positive finite lattice spacing, got {spacing!r}")
-    n = int(math.floor(h / spacing))
-    m = 2 * n + 1
-    rows = m ** (dim - 1)
-    out = wp.zeros(rows, dtype=wp.float64, device="cpu")
-    wp.launch(_LATTICE_KERNELS[(name, dim)], dim=rows, inputs=[n, spacing, h, out], device="cpu")
-    return float(np.sum(out.numpy(), dtype=np.float64))
-
-
-@functools.cache
-def _make_gradient_eval_kernel(name: str, dim: int):
-    kf = kernel_functions(name, dim)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def gradient_eval(offsets: wp.array(dtype=wp.vec3), h: float, out: wp.array(dtype=wp.vec3)):
-        t = wp.tid()
-        x = offsets[t]
-        out[t] = wp.static(kf.grad_w)(x, wp.length(x), h)
-
-    return gradient_eval
+    _, w, _ = _lattice_samples(name, dim, h, spacing)
+    return float(np.sum(w))
 
 
 def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> float:
@@ -429,17 +413,6 @@ def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> fl
     value is 1; at small h/spacing the lattice sum falls short (0.94 for Wendland C2 at h = 2 dx in 2D), and a gradient
     scaled by its inverse reproduces a linear field's gradient exactly on the resting lattice, as the particle mass
     does for density."""
-    name, dim = _check_name_dim(name, dim)
-    n = int(math.floor(h / spacing))
-    axes = [np.arange(-n, n + 1) * spacing] * dim
-    grids = np.meshgrid(*axes, indexing="ij")
-    offsets = np.zeros((grids[0].size, 3), dtype=np.float32)
-    for a in range(dim):
-        offsets[:, a] = grids[a].ravel()
-    offsets_wp = wp.array(offsets, dtype=wp.vec3, device="cpu")
-    out = wp.zeros(len(offsets), dtype=wp.vec3, device="cpu")
-    wp.launch(_make_gradient_eval_kernel(name, dim), dim=len(offsets), inputs=[offsets_wp, float(h), out], device="cpu")
-    grads = out.numpy().astype(np.float64)
-    volume = 1.0 / lattice_kernel_sum(name, dim, h, spacing)
-    moment = np.einsum("ia,ia->", offsets.astype(np.float64)[:, :dim], grads[:, :dim]) * volume
+    offsets, w, grad = _lattice_samples(name, dim, h, spacing)
+    moment = np.einsum("ia,ia->", offsets, grad) / np.sum(w)  # V0 = 1 / sum_lattice W
     return float(-moment / dim)
