@@ -126,12 +126,11 @@ def _tmp_name(target: pathlib.Path) -> pathlib.Path:
                             f".tmp{target.suffix}")
 
 
-def _export_layer_atomic(layer, target: pathlib.Path) -> None:
-    """``layer.Export`` to a temp file next to ``target``, then ``os.replace`` it in."""
+def _replace_atomically(target: pathlib.Path, write) -> None:
+    """``write(tmp)`` to a temp file next to ``target``, then ``os.replace`` it in; the temp file never survives."""
     tmp = _tmp_name(target)
     try:
-        if not layer.Export(str(tmp)):
-            raise OSError(f"pxr could not write {tmp}")
+        write(tmp)
         os.replace(tmp, target)
     except BaseException:
         try:
@@ -139,21 +138,19 @@ def _export_layer_atomic(layer, target: pathlib.Path) -> None:
         except OSError:
             pass
         raise
+
+
+def _export_layer_atomic(layer, target: pathlib.Path) -> None:
+    """``layer.Export`` to a temp file next to ``target``, then ``os.replace`` it in."""
+    def export(tmp):
+        if not layer.Export(str(tmp)):
+            raise OSError(f"pxr could not write {tmp}")
+    _replace_atomically(target, export)
 
 
 def atomic_write_bytes(target: pathlib.Path, data: bytes) -> None:
     """Write ``data`` to ``target`` through a temp file in the same directory."""
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
+    _replace_atomically(target, lambda tmp: pathlib.Path(tmp).write_bytes(data))
 
 
 # --------------------------------------------------------------------------------------
