@@ -18,6 +18,13 @@ from .model import Coefficients, Model
 from .state import State
 
 
+def as_vec3(values) -> np.ndarray:
+    """A point or vector of dim entries as a (3,) float64 array, zero-padded (2D lives in the x-y plane)."""
+    out = np.zeros(3)
+    out[: len(values)] = values
+    return out
+
+
 @dataclass(frozen=True)
 class Box:
     lower: tuple[float, ...]  # m, dim entries
@@ -120,9 +127,7 @@ class Scene:
         return pts
 
     def _gravity3(self) -> np.ndarray:
-        g = np.zeros(3)
-        g[: self.dim] = self.gravity
-        return g
+        return as_vec3(self.gravity)
 
     def fluid_height(self) -> float:
         """The tallest fluid block's height along gravity in m (0 without gravity)."""
@@ -133,9 +138,7 @@ class Scene:
         up = -g / gn
         heights = []
         for b in self.fluid_blocks:
-            lo = np.zeros(3); hi = np.zeros(3)
-            lo[: self.dim] = b.lower; hi[: self.dim] = b.upper
-            heights.append(abs(float(np.dot(hi - lo, up))))
+            heights.append(abs(float(np.dot(as_vec3(b.upper) - as_vec3(b.lower), up))))
         return max(heights)
 
     def expected_max_speed(self) -> float:
@@ -183,8 +186,7 @@ class Scene:
             pressure = np.zeros(len(pts))
             if gn > 0.0:
                 up = -g / gn
-                lo = np.zeros(3); hi = np.zeros(3)
-                lo[: self.dim] = block.lower; hi[: self.dim] = block.upper
+                lo, hi = as_vec3(block.lower), as_vec3(block.upper)
                 corners = np.array(np.meshgrid(*[[lo[a], hi[a]] for a in range(3)], indexing="ij")).reshape(3, -1).T
                 surface = float(np.max(corners @ up))
                 pressure = rho0 * gn * np.maximum(surface - pts @ up, 0.0)  # hydrostatic, Pa
@@ -208,8 +210,7 @@ class Scene:
         boundary_volumes = np.full(len(boundary_positions), volume)
 
         if self.tank is not None:
-            lo = np.zeros(3); hi = np.zeros(3)
-            lo[: self.dim] = self.tank.lower; hi[: self.dim] = self.tank.upper
+            lo, hi = as_vec3(self.tank.lower), as_vec3(self.tank.upper)
             domain = (tuple(lo), tuple(hi))
             extent_lo, extent_hi = lo - (layers + 1) * dx, hi + (layers + 1) * dx
         else:

@@ -233,12 +233,14 @@ class Simulation:
         return "Z" if abs(g[2]) > abs(g[1]) else "Y"
 
     def _colliders(self, usd_module):
+        from .scene import as_vec3
+
         sc = self.scene
         if sc is None:
             return ()
 
         def pad(v):
-            return tuple(v) + (0.0,) * (3 - len(v))
+            return tuple(float(c) for c in as_vec3(v))
         out = []
         if sc.tank is not None:
             out.append(usd_module.ColliderBox("Tank", pad(sc.tank.lower), pad(sc.tank.upper), kind="tank"))
