@@ -192,8 +192,7 @@ class Simulation:
             for frame in range(n_frames + 1):
                 self.frame = frame
                 if frame > 0:
-                    self.advance_to(start_time + frame / fps)
-                self.check_divergence()
+                    self.advance_to(start_time + frame / fps)  # checks for divergence after every batch
                 if writers:
                     self._write_frame(writers, frame, attributes)
                 if on_frame is not None:
