@@ -87,3 +87,12 @@ def test_safety_clamp_moves_and_counts_escaping_particle(device, density):
     assert after[:, 1].min() >= 0.0 and after[bottom, 1] == 0.0
     if density == "summation":  # the kick-and-drift kernel also removes the velocity into the wall
         assert out.velocities.numpy()[bottom, 1] >= 0.0
+
+
+def test_summary_reports_the_time_simulated_in_whole_frames():
+    sim = small_dam_break("cpu")
+    summary = sim.run(duration=0.05, fps=30, out=None, progress=False)  # 1.5 frames round to 2
+    assert summary["frames"] == 3
+    assert summary["simulated_s"] == pytest.approx(2.0 / 30.0, rel=1e-5) == pytest.approx(sim.time, rel=1e-5)
+    with pytest.raises(ValueError, match="duration must cover at least one frame"):
+        sim.run(duration=0.01, fps=30, out=None, progress=False)

@@ -88,11 +88,12 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
     return pts
 
 
-def sweep_3d() -> dict[str, tuple[str, int, dict]]:
-    """The 3D mini-sweep at a/8 and a/12: both solvers at their defaults, WCSPH at cfl 1.0 and DFSPH at cfl 1.0 with
-    force_factor 0.32 (its fastest stable 2D setting)."""
-    pts = {f"3d {s}/{n}": (s, n, {}) for n in (8, 12) for s in ("wcsph", "dfsph")}
-    for n in (8, 12):
+def sweep_3d(levels=(8, 12)) -> dict[str, tuple[str, int, dict]]:
+    """The 3D mini-sweep at a/dx in ``levels`` (default a/8 and a/12; finer ones, e.g. 16 24 32, are GPU-sized):
+    both solvers at their defaults, WCSPH at cfl 1.0 and DFSPH at cfl 1.0 with force_factor 0.32 (its fastest
+    stable 2D setting)."""
+    pts = {f"3d {s}/{n}": (s, n, {}) for n in levels for s in ("wcsph", "dfsph")}
+    for n in levels:
         pts[f"3d wcsph/{n} cfl=1.0"] = ("wcsph", n, {"cfl": 1.0})
         pts[f"3d dfsph/{n} ff=0.32 cfl=1.0"] = ("dfsph", n, {"cfl": 1.0, "force_factor": 0.32})
     return pts
@@ -322,6 +323,8 @@ def main(argv=None) -> None:
     ap.add_argument("--points", default=None, help="comma-separated point names (see --list)")
     ap.add_argument("--list", action="store_true", help="print the sweep's point names and exit")
     ap.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2: the 2D sweep; 3: the 3D mini-sweep")
+    ap.add_argument("--levels", type=int, nargs="+", default=[8, 12], metavar="N",
+                    help="--dim 3: the a/dx values swept (default 8 12; 16 24 32 are sizes for a GPU)")
     ap.add_argument("--device", default="cpu", help="Warp device, e.g. cpu or cuda")
     ap.add_argument("--cost", choices=("cpu", "wall"), default=None,
                     help="cost axis of the Pareto front (default: cpu on the CPU device, wall on CUDA)")
@@ -336,7 +339,7 @@ def main(argv=None) -> None:
         return replot(pathlib.Path(args.replot), args.cost)
     if args.table:
         return print(markdown_tables(read_rows(pathlib.Path(args.table))))
-    points = sweep_2d() if args.dim == 2 else sweep_3d()
+    points = sweep_2d() if args.dim == 2 else sweep_3d(tuple(args.levels))
     if args.list:
         for name, (solver, n, changes) in points.items():
             print(f"{name:28s} {solver} a/{n}  {changes}")

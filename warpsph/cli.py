@@ -416,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("cases", nargs="*", metavar="CASE", help="case names (default: all registered cases)")
     val.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA if present)")
     val.add_argument("--level", type=int, default=0,
-                     help="resolution level: 0 = coarse (CI), 1, 2 = finer; levels >= 1 also run the coarser "
+                     help="resolution level: 0 = coarse (CI), 1, 2 = finer, 3 = GPU-sized; levels >= 1 also run the coarser "
                           "levels of convergence cases for self-convergence (default 0)")
     val.add_argument("--numerics", action="append", metavar="NAME=VALUE",
                      help="Scene.build keyword for every case's runs, e.g. solver=dfsph (repeatable; see "

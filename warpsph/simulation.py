@@ -336,9 +336,9 @@ class Simulation:
     # ---- frames ---------------------------------------------------------------------------------------------
     def run(self, duration: float, fps: float = 30.0, out=None, *, attributes=(), progress: bool = True,
             on_frame=None, usd_mode: str = "auto", vtk_out=None) -> dict:
-        """Simulates ``duration`` s, writing ``fps`` frames per second (frame 0 is the start) to the USD cache
-        ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle primvars ("density",
-        "pressure", "speed"). ``vtk_out`` (a .pvd path) also writes the frames for ParaView. ``on_frame(sim, frame)`` is
+        """Simulates ``duration`` s (rounded to whole frames), writing ``fps`` frames per second (frame 0 is the start)
+        to the USD cache ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle primvars
+        ("density", "pressure", "speed"). ``vtk_out`` (a .pvd path) also writes the frames for ParaView. ``on_frame(sim, frame)`` is
         called after each frame. Returns a summary dict:
 
             particles, boundary_particles, substeps, frames (written, frame 0 included), wall_time_s, simulated_s,
@@ -366,8 +366,11 @@ class Simulation:
 
             writers.append(_vtk.VtkSeriesWriter(_vtk.check_pvd_path(vtk_out), fps=fps, attributes=tuple(attributes),
                                                 dim=self.model.dim))
-        start_time = self.time
         n_frames = int(round(duration * fps))
+        if n_frames < 1:
+            raise ValueError(f"duration must cover at least one frame at fps = {fps:g} (duration >= {0.5 / fps:.4g} s, "
+                             f"half a frame, rounds up to one); got {duration:g} s")
+        start_time = self.time
         wall0 = _time.perf_counter()
         steps0 = self.substeps
         iterations0 = self.solver_iterations()
@@ -398,7 +401,7 @@ class Simulation:
                 sys.stderr.write("\n")
         summary = {"particles": self.fluid_count, "boundary_particles": self.model.boundary_count,
                    "substeps": self.substeps - steps0, "frames": n_frames + 1,
-                   "wall_time_s": _time.perf_counter() - wall0, "simulated_s": duration,
+                   "wall_time_s": _time.perf_counter() - wall0, "simulated_s": self.time - start_time,
                    "output": str(out) if out is not None else None, "clamped": self.clamped_count,
                    "obstacle_penetrations": self.obstacle_penetrations,
                    "device": str(self.model.device), "frame_substeps": frame_substeps}

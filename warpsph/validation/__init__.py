@@ -19,8 +19,8 @@ CASES = {
 }
 
 
-#: every case has levels 0 (coarse, CI) to MAX_LEVEL (finest)
-MAX_LEVEL = 2
+#: every case has levels 0 (coarse, CI) to MAX_LEVEL (finest; level 3 is sized for a GPU: hours on a 2-core CPU)
+MAX_LEVEL = 3
 
 
 class CaseUnavailable(Exception):

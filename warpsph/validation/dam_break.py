@@ -34,7 +34,7 @@ A = 0.05715  # column width a in m (2.25 in, Martin & Moyce 1952)
 G = 9.81  # m/s^2
 HEIGHT_RATIO = 2.0  # n^2
 TANK_LENGTH = 6.0  # in units of a
-DIVISIONS = {2: (10, 20, 40), 3: (8, 12, 16)}  # a / dx per level
+DIVISIONS = {2: (10, 20, 40, 80), 3: (8, 12, 16, 24)}  # a / dx per level (level 3: GPU-sized)
 TOLERANCE = 0.05
 TAU_MAX_HEIGHT = 3.44
 SAMPLE_TAU = 0.02  # dense sampling interval in tau for the time-shift search
@@ -238,7 +238,7 @@ def _figure(runs: dict, dim: int, out_dir, numerics: dict | None = None):
 
 
 def run(level: int = 0, device=None, out_dir=None, dims=(2, 3), numerics: dict | None = None) -> list[CaseResult]:
-    """The 2D and 3D cases (``dims``) at ``level`` (0, 1, 2); at level >= 1 every coarser level is run as well and
+    """The 2D and 3D cases (``dims``) at ``level`` (0 to 3; 3 is GPU-sized); at level >= 1 every coarser level is run as well and
     reported against the experiment and, for self-convergence, against the finest level. ``numerics``: Scene.build
     keywords (e.g. {"solver": "dfsph"}; None: the defaults), recorded in each result's details and marked in its case
     name (``dam_break_2d_front[dfsph]``)."""

@@ -34,7 +34,7 @@ from .report import CaseResult
 DEPTH = 0.1  # water depth H in m
 G = 9.81
 RHO0 = 1000.0
-DIVISIONS = {2: (10, 20, 40), 3: (8, 12, 16)}
+DIVISIONS = {2: (10, 20, 40, 80), 3: (8, 12, 16, 24)}  # depth / dx per level (level 3: GPU-sized)
 T_SETTLE = 3.0 * np.sqrt(DEPTH / G)  # s
 MIDDLE = (0.1, 0.9)  # fraction of H compared
 TOLERANCE_L2 = 0.01
@@ -139,7 +139,7 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
 def run(level: int = 0, device=None, out_dir=None, dims=(2, 3), numerics: dict | None = None) -> list[CaseResult]:
     """The tank at ``level`` for each of ``dims``; ``numerics``: Scene.build keywords (None: the defaults), recorded
     in the details and marked in the case name (``hydrostatic_2d_pressure[dfsph]``)."""
-    level = check_level(level, 2)
+    level = check_level(level, len(DIVISIONS[2]) - 1)
     numerics = check_numerics(numerics)
     results = []
     for dim in dims:

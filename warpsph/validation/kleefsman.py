@@ -16,7 +16,7 @@ fluid within h) is read as 0 Pa. P = p / (rho g H) against T = t sqrt(g / H), H 
   back), both traces interpolated onto the same uniform grid; error |P_sim - P_exp| / P_exp; target 10 % (the
   measured trace itself varies by +-20 % about its mean over the window).
 
-Levels: dx = 0.55/10 = 0.055 m (about 4k particles), 0.55/14 = 0.039 m (11k), 0.55/20 = 0.0275 m (32k). A level >= 1
+Levels: dx = 0.55/10 = 0.055 m (about 4k particles), 0.55/14 = 0.039 m (11k), 0.55/20 = 0.0275 m (32k), 0.55/40 = 0.01375 m (256k, for a GPU). A level >= 1
 runs every coarser level too and reports each one's impact time and plateau against the finest run's
 (self-convergence, same tolerances).
 """
@@ -36,7 +36,7 @@ COLUMN = (1.228, H, 1.0)
 BOX_LOWER = (2.3955, 0.0, 0.295)
 BOX_UPPER = (2.5565, 0.161, 0.698)
 SENSORS = {"P1": (2.3955, 0.021, 0.529), "P3": (2.3955, 0.101, 0.529)}
-DIVISIONS = (10, 14, 20)  # H / dx per level
+DIVISIONS = (10, 14, 20, 40)  # H / dx per level (level 3: GPU-sized)
 T_END = 6.0
 SAMPLE_T = 0.02
 IMPACT_THRESHOLD = 0.2  # P
