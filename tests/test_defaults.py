@@ -141,5 +141,19 @@ def test_wall_impact_pressure_is_checked():
     assert Numerics().validated(2).wall_impact_pressure is False
     with pytest.raises(ValueError, match="wall_impact_pressure"):
         Numerics(wall_impact_pressure=1).validated(2)
-    with pytest.raises(ValueError, match="wall_impact_pressure"):
-        Numerics(solver="dfsph", wall_impact_pressure=True).validated(2)
+    assert Numerics(solver="dfsph", wall_impact_pressure=True).validated(2).wall_impact_pressure is True
+
+
+def test_dfsph_wall_impact_pressure_stops_a_deficient_particle(device):
+    """DFSPH's counterpart: a lone particle (summation density well below rho0, so the plain solve gives it no
+    pressure) falling onto the floor is stopped when its density prediction starts from max(rho_i, rho0) near the
+    wall, and one sliding along the floor is untouched (bitwise)."""
+    common = dict(solver="dfsph", alpha=0.1, wall_artificial_viscosity="normal")
+    slide_on = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=True, **common)
+    slide_off = approaching_particle(device, (1.0, 0.0), **common)
+    np.testing.assert_array_equal(slide_on, slide_off)
+    fall_on = approaching_particle(device, (0.0, -3.0), wall_impact_pressure=True, **common)
+    fall_off = approaching_particle(device, (0.0, -3.0), **common)
+    assert fall_off[1] < -2.0, fall_off  # nothing resists the approach but the wall viscosity
+    assert fall_on[1] > -0.5, (fall_on, fall_off)  # the approach is removed
+    assert abs(fall_on[0]) < 1e-3

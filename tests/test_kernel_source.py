@@ -91,3 +91,13 @@ def test_wall_impact_pressure_compiled_only_when_on():
 
     assert reads_wall_normals(wall_impact_pressure=True)
     assert not reads_wall_normals()
+
+
+def test_dfsph_wall_impact_pressure_compiled_only_when_on():
+    """DFSPH's counterpart (the density prediction of particles near a wall starts from max(rho_i, rho0)) adds one
+    max (Warp may emit it more than once) to the constant-density residual pass; the default build has none of it."""
+    def max_calls(**numerics) -> int:
+        sim = dam_break(dim=2, spacing=0.02).build(device="cpu", solver="dfsph", **numerics)
+        return len(re.findall(r"wp::max\(", generated_cpu_source(sim.solver._density_source_kernel)))
+
+    assert max_calls(wall_impact_pressure=True) > max_calls()

@@ -131,12 +131,15 @@ class Numerics:
             ``"normal"`` (WCSPH and DFSPH): the wall term sees only the component of v_i along the wall particle's unit
             normal n_k (Model.boundary_normals), v_i -> (v_i . n_k) n_k: it still resists motion into the wall but
             exerts no tangential friction.
-        wall_impact_pressure: [WCSPH] add to each fluid-wall pair's pressure the impact term of a linearised
-            Riemann problem between the fluid particle and its free-slip mirror behind the wall (Zhang, Hu & Adams
-            2017, J. Comput. Phys. 335, with their low-dissipation limiter): rho_i dU min(3 dU, c0), dU = 2 (the
-            speed towards the wall along its normal n_k) (n_k . x_ik / r), only when approaching. Zero at rest and
-            for motion along the wall, so it stops fast thin splashes at walls without tangential friction.
-            Default False.
+        wall_impact_pressure: stop fast thin splashes at walls without tangential friction (default False).
+            WCSPH: add to each fluid-wall pair's pressure the impact term of a linearised Riemann problem between
+            the fluid particle and its free-slip mirror behind the wall (Zhang, Hu & Adams 2017, J. Comput. Phys.
+            335, with their low-dissipation limiter): rho_i dU min(3 dU, c0), dU = 2 (the speed towards the wall
+            along its normal n_k) (n_k . x_ik / r), only when approaching; zero at rest and for motion along the
+            wall. DFSPH: in the constant-density solve, a particle with a wall particle within h predicts its
+            compression from max(rho_i, rho0) instead of rho_i (rho*_i = max(rho_i, rho0) + dt D rho_i/Dt), so a
+            deficient (splashed, thin-sheet) particle resists any net approach, which the summation density
+            alone lets through until it is inside the wall layer; zero for particles at rest or sliding along it.
         gradient_correction: scale every kernel gradient by 1 / (lattice moment -sum_j V0 x_ij (x) grad W_ij / dim),
             a constant that makes the resting lattice reproduce linear fields' gradients exactly (like the particle
             mass makes it sum to rho0); without it the pressure gradient is 6 % weak at h = 2 dx (Wendland C2).
@@ -234,9 +237,6 @@ class Numerics:
                              f"{self.wall_artificial_viscosity!r}")
         if not isinstance(self.wall_impact_pressure, bool):
             raise ValueError(f"wall_impact_pressure must be True or False; got {self.wall_impact_pressure!r}")
-        if self.wall_impact_pressure and self.solver == "dfsph":
-            raise ValueError("wall_impact_pressure is a WCSPH option (DFSPH's pressure comes from its solver); "
-                             "use solver='wcsph'")
         ratio = DEFAULT_SUPPORT_RATIO[dim] if self.support_ratio is None else self.support_ratio
         ratio = check_positive("support_ratio", ratio)
         if not 1.0 <= ratio <= 6.0:

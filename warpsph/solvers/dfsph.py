@@ -186,7 +186,10 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     (Eq. 5) and the velocity-level stiffness k_i = dt kappa_i / rho_i, with
       divergence (Alg. 2, Eq. 9):  e_i = max(D rho_i/Dt, 0) (0 for deficient neighbourhoods), k_i = e_i alpha_i / rho_i
       density (Alg. 3, Eqs. 11-12): e_i = max(rho_i + dt D rho_i/Dt - rho0, 0),            k_i = e_i alpha_i / (dt rho_i)
-    and sum_i e_i added to ``residual_sum`` (kg/m^3/s resp. kg/m^3)."""
+    and sum_i e_i added to ``residual_sum`` (kg/m^3/s resp. kg/m^3). With ``cfg.wall_impact_pressure`` (this
+    library's addition, not in the paper) a particle with a wall particle within h starts the density prediction
+    from max(rho_i, rho0): a deficient particle near a wall then resists any net compression rate, so splashes
+    cannot seep into the wall layer (Numerics.wall_impact_pressure)."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
 
     @wp.kernel(module="unique")
@@ -218,6 +221,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         x_i = positions[i]
         v_i = velocities[i]
         rate = float(0.0)  # D rho_i / Dt, kg/m^3/s
+        near_wall = bool(False)  # a wall particle within h
         if wp.static(cfg.neighbour_list):
             for n in range(fluid_counts[i]):
                 j = entries[n, i]
@@ -225,6 +229,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                 rate += masses[j] * wp.dot(v_i - velocities[j], grad_scale * wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h))
             if wp.static(cfg.has_boundary):
                 last = entries.shape[0] - 1
+                near_wall = wall_counts[i] > 0
                 for n in range(wall_counts[i]):
                     k = entries[last - n, i]
                     x_ik = x_i - boundary_positions[k]
@@ -241,8 +246,13 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     x_ik = x_i - boundary_positions[k]
                     r = wp.length(x_ik)
                     if r < h:
+                        near_wall = True
                         rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
         rho_i = densities[i]
+        rho_start = rho_i  # the density the predicted compression starts from
+        if wp.static(cfg.wall_impact_pressure and not divergence):
+            if near_wall:
+                rho_start = wp.max(rho_i, rest_density)
         step = dt[0]
         error = float(0.0)
         k_i = float(0.0)
@@ -253,7 +263,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                 k_i = error * factors[i] / rho_i
             else:
                 if step > 0.0:
-                    error = wp.max(rho_i + step * rate - rest_density, 0.0)
+                    error = wp.max(rho_start + step * rate - rest_density, 0.0)
                     k_i = error * factors[i] / (step * rho_i)
         stiffness[i] = k_i
         wp.atomic_add(residual_sum, 0, error)
