@@ -146,8 +146,8 @@ def test_wall_impact_pressure_is_checked():
 
 def test_dfsph_wall_impact_pressure_stops_a_deficient_particle(device):
     """DFSPH's counterpart: a lone particle (summation density well below rho0, so the plain solve gives it no
-    pressure) falling onto the floor is stopped when its density prediction starts from max(rho_i, rho0) near the
-    wall, and one sliding along the floor is untouched (bitwise)."""
+    pressure) falling onto the floor is stopped when its density prediction starts from max(rho_i, rho0) while it
+    approaches the wall, and one sliding along the floor is untouched (bitwise)."""
     common = dict(solver="dfsph", alpha=0.1, wall_artificial_viscosity="normal")
     slide_on = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=True, **common)
     slide_off = approaching_particle(device, (1.0, 0.0), **common)

@@ -94,7 +94,7 @@ def test_wall_impact_pressure_compiled_only_when_on():
 
 
 def test_dfsph_wall_impact_pressure_compiled_only_when_on():
-    """DFSPH's counterpart (the density prediction of particles near a wall starts from max(rho_i, rho0)) adds one
+    """DFSPH's counterpart (the density prediction of particles approaching a wall starts from max(rho_i, rho0)) adds a
     max (Warp may emit it more than once) to the constant-density residual pass; the default build has none of it."""
     def max_calls(**numerics) -> int:
         sim = dam_break(dim=2, spacing=0.02).build(device="cpu", solver="dfsph", **numerics)

@@ -136,10 +136,11 @@ class Numerics:
             the fluid particle and its free-slip mirror behind the wall (Zhang, Hu & Adams 2017, J. Comput. Phys.
             335, with their low-dissipation limiter): rho_i dU min(3 dU, c0), dU = 2 (the speed towards the wall
             along its normal n_k) (n_k . x_ik / r), only when approaching; zero at rest and for motion along the
-            wall. DFSPH: in the constant-density solve, a particle with a wall particle within h predicts its
-            compression from max(rho_i, rho0) instead of rho_i (rho*_i = max(rho_i, rho0) + dt D rho_i/Dt), so a
-            deficient (splashed, thin-sheet) particle resists any net approach, which the summation density
-            alone lets through until it is inside the wall layer; zero for particles at rest or sliding along it.
+            wall. DFSPH: in the constant-density solve, a particle approaching the walls (their part of
+            D rho_i/Dt > 0) predicts its compression from max(rho_i, rho0) instead of rho_i (rho*_i = max(rho_i,
+            rho0) + dt D rho_i/Dt), so a deficient (splashed, thin-sheet) particle resists its approach, which the
+            summation density alone lets through until it is inside the wall layer; no change for particles at
+            rest or sliding along the wall.
         gradient_correction: scale every kernel gradient by 1 / (lattice moment -sum_j V0 x_ij (x) grad W_ij / dim),
             a constant that makes the resting lattice reproduce linear fields' gradients exactly (like the particle
             mass makes it sum to rho0); without it the pressure gradient is 6 % weak at h = 2 dx (Wendland C2).

@@ -187,9 +187,10 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
       divergence (Alg. 2, Eq. 9):  e_i = max(D rho_i/Dt, 0) (0 for deficient neighbourhoods), k_i = e_i alpha_i / rho_i
       density (Alg. 3, Eqs. 11-12): e_i = max(rho_i + dt D rho_i/Dt - rho0, 0),            k_i = e_i alpha_i / (dt rho_i)
     and sum_i e_i added to ``residual_sum`` (kg/m^3/s resp. kg/m^3). With ``cfg.wall_impact_pressure`` (this
-    library's addition, not in the paper) a particle with a wall particle within h starts the density prediction
-    from max(rho_i, rho0): a deficient particle near a wall then resists any net compression rate, so splashes
-    cannot seep into the wall layer (Numerics.wall_impact_pressure)."""
+    library's addition, not in the paper) a particle approaching the walls (their part of D rho_i/Dt, sum_b Psi_b
+    v_i . grad W_ib, is > 0) starts the density prediction from max(rho_i, rho0): a deficient (splashed) particle
+    then resists its approach, which the summation density alone lets through until it is inside the wall layer
+    (Numerics.wall_impact_pressure)."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
 
     @wp.kernel(module="unique")
@@ -221,7 +222,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         x_i = positions[i]
         v_i = velocities[i]
         rate = float(0.0)  # D rho_i / Dt, kg/m^3/s
-        near_wall = bool(False)  # a wall particle within h
+        wall_rate = float(0.0)  # the walls' part of D rho_i / Dt, kg/m^3/s
         if wp.static(cfg.neighbour_list):
             for n in range(fluid_counts[i]):
                 j = entries[n, i]
@@ -229,11 +230,10 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                 rate += masses[j] * wp.dot(v_i - velocities[j], grad_scale * wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h))
             if wp.static(cfg.has_boundary):
                 last = entries.shape[0] - 1
-                near_wall = wall_counts[i] > 0
                 for n in range(wall_counts[i]):
                     k = entries[last - n, i]
                     x_ik = x_i - boundary_positions[k]
-                    rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
+                    wall_rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
         else:
             for j in wp.hash_grid_query(fluid_grid, x_i, h):
                 if j != i:
@@ -246,12 +246,12 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     x_ik = x_i - boundary_positions[k]
                     r = wp.length(x_ik)
                     if r < h:
-                        near_wall = True
-                        rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
+                        wall_rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
+        rate += wall_rate
         rho_i = densities[i]
         rho_start = rho_i  # the density the predicted compression starts from
         if wp.static(cfg.wall_impact_pressure and not divergence):
-            if near_wall:
+            if wall_rate > 0.0:  # approaching the walls
                 rho_start = wp.max(rho_i, rest_density)
         step = dt[0]
         error = float(0.0)
