@@ -39,3 +39,39 @@ def test_captured_substeps_replay_like_plain_substeps(device, lists):
     tol = 0.0 if exact else 1e-5 * plain.model.spacing
     np.testing.assert_allclose(graphed.positions(), plain.positions(), rtol=0.0, atol=tol)
     np.testing.assert_allclose(graphed.velocities(), plain.velocities(), rtol=0.0, atol=tol * 1e3)
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_frame_graphs_match_the_plain_frame_loop(device, solver):
+    """Simulation.frame_graphs (the default): each frame is one captured wp.capture_while graph (DFSPH's solver loops
+    nest inside it), replayed from the second frame on. Without reordering it takes the plain loop's substeps and,
+    on the CPU, gives its positions bitwise; with the per-frame reordering the same particles (by id) end within
+    float rounding."""
+    if wp.get_device(device).is_cuda and not wp.is_conditional_graph_supported():
+        pytest.skip("CUDA conditional graph nodes need CUDA 12.4+ (toolkit and driver)")
+    for reorder_every in (0, 10):
+        sims = []
+        for graphs in (False, True):
+            sim = dam_break(dim=2, spacing=0.1 / 12).build(device=device, solver=solver, reorder_every=reorder_every)
+            sim.frame_graphs = graphs
+            for k in range(1, 4):
+                sim.advance_to(0.02 * k)
+            sims.append(sim)
+        plain, graphed = sims
+        assert len(graphed._frame_graphs) >= 1 and not plain._frame_graphs
+        assert graphed.substeps == plain.substeps > 20 and graphed.time == plain.time == pytest.approx(0.06)
+        a, b = plain.positions()[np.argsort(plain.ids())], graphed.positions()[np.argsort(graphed.ids())]
+        exact = device == "cpu" and reorder_every == 0
+        np.testing.assert_allclose(b, a, rtol=0.0, atol=0.0 if exact else 1e-5 * plain.model.spacing)
+
+
+def test_frame_graph_stops_a_diverging_run():
+    """A step that collapses inside a frame graph ends the device loop (no endless replay) and the host raises
+    SimulationDiverged naming the time step."""
+    import warpsph as ws
+
+    sim = dam_break(dim=2, spacing=0.1 / 12).build(device="cpu", cfl=2.0, force_factor=10.0)
+    assert sim.frame_graphs
+    with pytest.raises(ws.SimulationDiverged):
+        for k in range(1, 11):
+            sim.advance_to(0.02 * k)

@@ -25,6 +25,14 @@ from .timestep import Clock
 #: substeps launched between two host reads of the device clock (the last ones are no-ops once end_time is hit)
 MAX_SUBSTEPS_PER_SYNC = 32
 
+@wp.kernel
+def _stop_below_min_dt(cfl_dt: wp.array(dtype=wp.float32), min_dt: float, running: wp.array(dtype=wp.int32)):
+    """Ends a frame graph's loop when the CFL step collapses below ``min_dt`` s, to 0 or to NaN (the host then
+    raises SimulationDiverged)."""
+    if not (cfl_dt[0] >= min_dt):
+        running[0] = 0
+
+
 #: the solver class for each ``Numerics.solver``
 SOLVER_CLASSES = {"wcsph": WCSPHSolver, "dfsph": DFSPHSolver}
 
@@ -46,6 +54,14 @@ class Simulation:
             again. ``cfl_halvings`` counts the halvings; each one issues a ``RuntimeWarning``. When the retries are
             used up the last ``SimulationDiverged`` propagates (the state is then the diverged one, as without retry).
         cfl_halvings: halvings done so far by the retry (0 in a run that never diverged)
+        frame_graphs: if True (the default), ``advance_to`` runs a frame as one captured graph: its CFL substeps
+            under ``wp.capture_while`` on the clock's ``running`` flag, two substeps per iteration (so the States
+            ping-pong back), captured at the first frame and replayed after (one graph per State parity; a retry's
+            halved factors re-capture). Differences from the plain path: no Python launch per kernel; the particle
+            arrays are reordered into cell order once per frame (at its end) instead of every ``reorder_every``
+            substeps; the divergence guard checks once per frame instead of every 32 substeps (a time step that
+            collapses below ``min_dt`` still stops the loop on the device). Needs CUDA conditional graph nodes
+            (CUDA 12.4+) on a GPU; where they are missing the plain path runs.
 
     Checkpoints: ``save(path)`` and ``Simulation.load(path)``; see ``warpsph.checkpoint`` for what is and is not
     restored.
@@ -65,12 +81,18 @@ class Simulation:
         self.reorder_every = int(model.numerics.reorder_every)
         self._substeps_since_reorder = 0
         self._reorder_scratch = None  # (N,) float32, allocated at the first reordering of a solver's own arrays
-        #: speed in m/s above which the divergence guard stops the run (WCSPH flow stays well below c0)
+        #: speed in m/s above which the divergence guard stops the run: 2 c0 (WCSPH flow stays well below c0). DFSPH
+        #: has no speed of sound; there c0 is the reference speed 10 sqrt(2 g H) (or the c0 given), so the limit is
+        #: 20 times the free-fall speed of the tallest column, far above any gravity-driven flow in the tank
         self.speed_limit = 2.0 * model.speed_of_sound
-        #: time step in s below which the run counts as diverged (a collapsing CFL step means exploding forces)
-        self.min_dt = 1e-4 * model.numerics.cfl * model.smoothing_length / model.speed_of_sound
+        #: time step in s below which the run counts as diverged (a collapsing CFL step means exploding forces):
+        #: 1e-4 of the CFL step at the speed c0 (length l = h/2 for WCSPH, the particle diameter dx for DFSPH)
+        cfl_length = model.spacing if model.numerics.solver == "dfsph" else model.smoothing_length
+        self.min_dt = 1e-4 * model.numerics.cfl * cfl_length / model.speed_of_sound
         self.retry_diverged_frames = retry_diverged_frames
         self.cfl_halvings = 0
+        self.frame_graphs = True
+        self._frame_graphs = {}  # (id(state), id(next)) -> the captured frame graph of that State parity
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of
         #: substeps; 0 in a healthy run: the wall particles keep the fluid about dx/2 outside an obstacle)
         self.obstacle_penetrations = 0
@@ -110,14 +132,6 @@ class Simulation:
         from . import checkpoint
 
         return checkpoint.load(path, device=device)
-        #: speed in m/s above which the divergence guard stops the run: 2 c0 (WCSPH flow stays well below c0). DFSPH
-        #: has no speed of sound; there c0 is the reference speed 10 sqrt(2 g H) (or the c0 given), so the limit is
-        #: 20 times the free-fall speed of the tallest column, far above any gravity-driven flow in the tank
-        self.speed_limit = 2.0 * model.speed_of_sound
-        #: time step in s below which the run counts as diverged (a collapsing CFL step means exploding forces):
-        #: 1e-4 of the CFL step at the speed c0 (length l = h/2 for WCSPH, the particle diameter dx for DFSPH)
-        cfl_length = model.spacing if model.numerics.solver == "dfsph" else model.smoothing_length
-        self.min_dt = 1e-4 * model.numerics.cfl * cfl_length / model.speed_of_sound
 
     # ---- time -----------------------------------------------------------------------------------------------
     @property
@@ -200,8 +214,11 @@ class Simulation:
                                                   viscous_factor=0.5 * n.viscous_factor)
         self.min_dt *= 0.5
         self.cfl_halvings += 1
+        self._frame_graphs.clear()  # the graphs hold the old factors
 
     def _advance_to(self, end_time: float) -> None:
+        if self.frame_graphs and self._can_capture_frames():
+            self._advance_graphed(end_time)
         self.clock.set_end_time(end_time)
         with wp.ScopedDevice(self.model.device):
             while True:
@@ -217,6 +234,46 @@ class Simulation:
                 for _ in range(batch):
                     self._clocked_substep()
                 self.check_divergence()  # on the device; the host reads one flag per batch of substeps
+
+    def _can_capture_frames(self) -> bool:
+        device = wp.get_device(self.model.device)
+        return not device.is_cuda or wp.is_conditional_graph_supported()
+
+    def _advance_graphed(self, end_time: float) -> None:
+        """The frame graph of ``frame_graphs``: substeps on the device until the clock reaches ``end_time`` (or the
+        step collapses below ``min_dt``); ``_advance_to``'s plain loop then finds the frame done, or raises."""
+        self.clock.set_end_time(end_time)
+        if self.time >= end_time:
+            return
+        # what a capture bakes in: the State and acceleration arrays, the numerics' scalars and min_dt
+        key = (id(self.state), id(self._next), id(self.solver.external_accelerations), id(self.model.numerics),
+               self.min_dt)
+        graph = self._frame_graphs.get(key)
+        with wp.ScopedDevice(self.model.device):
+            if graph is None:
+                state, following, clock, solver = self.state, self._next, self.clock, self.solver
+                solver.step(state, following, None, clock=clock)  # loads the modules: nothing compiles in a capture
+                solver.step(following, state, None, clock=clock)
+                wp.launch(_stop_below_min_dt, dim=1, inputs=[clock.cfl_dt, float(self.min_dt), clock.running])
+
+                def two_substeps():
+                    solver.step(state, following, None, clock=clock)
+                    solver.step(following, state, None, clock=clock)  # a no-op copy once the end time is reached
+                    wp.launch(_stop_below_min_dt, dim=1, inputs=[clock.cfl_dt, float(self.min_dt), clock.running])
+
+                try:
+                    with wp.ScopedCapture(device=self.model.device) as capture:
+                        wp.capture_while(clock.running, two_substeps)
+                except RuntimeError as error:  # e.g. a driver without conditional nodes in nested loops
+                    warnings.warn(f"frame graph capture failed ({error}); running frames without graphs "
+                                  f"(Simulation.frame_graphs = False)", RuntimeWarning, stacklevel=3)
+                    self.frame_graphs = False
+                    return
+                graph = self._frame_graphs[key] = capture.graph
+            wp.capture_launch(graph)
+        self.check_divergence()
+        if self.reorder_every > 0:
+            self._reorder()  # on the grid of the frame's last substep, as the plain path does
 
     def substep(self) -> None:
         """One CFL substep, not clipped to any frame end."""
