@@ -186,7 +186,8 @@ def format_summary(s: dict) -> str:
             rows.append((f"{name} solver iterations", text))
     rows += [
         ("output", f"{s['output']}" if s.get("output") else "none"),
-        ("device", f"{s['device']}"),
+        ("device", f"{s['device']}" + ("" if "frame_graphs" not in s else
+                                        ", frame graphs" if s["frame_graphs"] else ", no frame graphs")),
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k + ':':<{width + 1}} {v}" for k, v in rows)
@@ -229,6 +230,7 @@ def cmd_run(args) -> int:
         print(f"{PROG}: {args.scene}: {sim.fluid_count} particles, {sim.model.boundary_count} boundary particles "
               f"on {sim.model.device}; {duration:g} s at {fps:g} fps -> {out if out is not None else 'no output'}",
               file=sys.stderr)
+    sim.frame_graphs = not args.no_frame_graphs
     summary = sim.run(duration=duration, fps=fps, out=out, attributes=attributes, progress=not args.quiet)
     print(f"{PROG}: summary")
     print(format_summary(summary))
@@ -396,6 +398,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--attributes", default=None, metavar="LIST",
                      help=f"comma-separated per-particle primvars to write: {','.join(ATTRIBUTES)}")
     run.add_argument("--quiet", action="store_true", help="no progress bar or Warp messages")
+    run.add_argument("--no-frame-graphs", action="store_true",
+                     help="launch every substep's kernels from Python instead of replaying one captured graph per "
+                          "frame (Simulation.frame_graphs = False; for comparison and debugging)")
     run.set_defaults(func=cmd_run)
 
     bench = sub.add_parser("bench", help="time substeps of a dam break against Warp's SPH example",

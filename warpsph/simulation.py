@@ -399,7 +399,7 @@ class Simulation:
         called after each frame. Returns a summary dict:
 
             particles, boundary_particles, substeps, frames (written, frame 0 included), wall_time_s, simulated_s,
-            output, clamped, device;
+            output, clamped, device, frame_graphs (whether the frames ran as captured graphs);
             frame_substeps: list of int, the substeps of frames 1..n (entry k - 1 for frame k);
             DFSPH only: density_iterations, divergence_iterations (totals of the run), *_iterations_per_substep, and
             frame_density_iterations, frame_divergence_iterations: lists of int, the iterations of frames 1..n
@@ -461,7 +461,8 @@ class Simulation:
                    "wall_time_s": _time.perf_counter() - wall0, "simulated_s": self.time - start_time,
                    "output": str(out) if out is not None else None, "clamped": self.clamped_count,
                    "obstacle_penetrations": self.obstacle_penetrations,
-                   "device": str(self.model.device), "frame_substeps": frame_substeps}
+                   "device": str(self.model.device), "frame_substeps": frame_substeps,
+                   "frame_graphs": bool(self.frame_graphs and self._can_capture_frames())}
         iterations = self.solver_iterations()
         if iterations:
             substeps = max(summary["substeps"], 1)
