@@ -92,7 +92,7 @@ class Simulation:
         self.retry_diverged_frames = retry_diverged_frames
         self.cfl_halvings = 0
         self.frame_graphs = True
-        self._frame_graphs = {}  # (id(state), id(next)) -> the captured frame graph of that State parity
+        self._frame_graphs = {}  # ids of what a capture bakes in -> (graph, those objects)
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of
         #: substeps; 0 in a healthy run: the wall particles keep the fluid about dx/2 outside an obstacle)
         self.obstacle_penetrations = 0
@@ -248,7 +248,8 @@ class Simulation:
         # what a capture bakes in: the State and acceleration arrays, the numerics' scalars and min_dt
         key = (id(self.state), id(self._next), id(self.solver.external_accelerations), id(self.model.numerics),
                self.min_dt)
-        graph = self._frame_graphs.get(key)
+        cached = self._frame_graphs.get(key)  # (graph, the objects of the key: kept alive so no id is reused)
+        graph = cached[0] if cached is not None else None
         with wp.ScopedDevice(self.model.device):
             if graph is None:
                 state, following, clock, solver = self.state, self._next, self.clock, self.solver
@@ -269,7 +270,9 @@ class Simulation:
                                   f"(Simulation.frame_graphs = False)", RuntimeWarning, stacklevel=3)
                     self.frame_graphs = False
                     return
-                graph = self._frame_graphs[key] = capture.graph
+                graph = capture.graph
+                self._frame_graphs[key] = (graph, (state, following, solver.external_accelerations,
+                                                   self.model.numerics))
             wp.capture_launch(graph)
         self.check_divergence()
         if self.reorder_every > 0:
