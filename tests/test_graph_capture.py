@@ -43,10 +43,11 @@ def test_captured_substeps_replay_like_plain_substeps(device, lists):
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_frame_graphs_match_the_plain_frame_loop(device, solver):
-    """Simulation.frame_graphs (the default): each frame is one captured wp.capture_while graph (DFSPH's solver loops
-    nest inside it), replayed from the second frame on. Without reordering it takes the plain loop's substeps and,
-    on the CPU, gives its positions bitwise; with the per-frame reordering the same particles (by id) end within
-    float rounding."""
+    """Simulation.frame_graphs (the default): each batch of substeps is replayed from captured graphs of 2, 4, ...
+    clocked substeps (DFSPH's solver loops are conditional nodes inside them). Without reordering it takes the plain
+    loop's substeps and, on the CPU, gives its positions bitwise; with reordering (at batch ends instead of every
+    10 substeps) the same particles (by id) end within float rounding for WCSPH, and within a small fraction of the
+    spacing for DFSPH, whose iterative solves stop at a tolerance and so amplify rounding differences."""
     if wp.get_device(device).is_cuda and not wp.is_conditional_graph_supported():
         pytest.skip("CUDA conditional graph nodes need CUDA 12.4+ (toolkit and driver)")
     for reorder_every in (0, 10):
@@ -62,12 +63,13 @@ def test_frame_graphs_match_the_plain_frame_loop(device, solver):
         assert graphed.substeps == plain.substeps > 20 and graphed.time == plain.time == pytest.approx(0.06)
         a, b = plain.positions()[np.argsort(plain.ids())], graphed.positions()[np.argsort(graphed.ids())]
         exact = device == "cpu" and reorder_every == 0
-        np.testing.assert_allclose(b, a, rtol=0.0, atol=0.0 if exact else 1e-5 * plain.model.spacing)
+        rounding = 1e-5 if solver == "wcsph" else 1e-3  # DFSPH measured 2.7e-4 dx after 31 substeps (CPU)
+        np.testing.assert_allclose(b, a, rtol=0.0, atol=0.0 if exact else rounding * plain.model.spacing)
 
 
 def test_frame_graph_stops_a_diverging_run():
-    """A step that collapses inside a frame graph ends the device loop (no endless replay) and the host raises
-    SimulationDiverged naming the time step."""
+    """A run that blows up inside graph-replayed batches is stopped by the per-batch guard with SimulationDiverged,
+    as in the plain path."""
     import warpsph as ws
 
     sim = dam_break(dim=2, spacing=0.1 / 12).build(device="cpu", cfl=2.0, force_factor=10.0)

@@ -387,10 +387,12 @@ def _lattice_samples(name: str, dim: int, h: float, spacing: float):
     offsets = np.zeros((grids[0].size, 3), dtype=np.float32)
     for a in range(dim):
         offsets[:, a] = grids[a].ravel()
-    w = wp.zeros(len(offsets), dtype=float, device="cpu")
-    grad = wp.zeros(len(offsets), dtype=wp.vec3, device="cpu")
-    wp.launch(_make_lattice_eval_kernel(name, dim), dim=len(offsets), device="cpu",
-              inputs=[wp.array(offsets, dtype=wp.vec3, device="cpu"), h, w, grad])
+    # the CPU where Warp has its CPU compiler (a GPU-only Warp install has none), else the first GPU
+    device = "cpu" if wp.is_cpu_available() else "cuda:0"
+    w = wp.zeros(len(offsets), dtype=float, device=device)
+    grad = wp.zeros(len(offsets), dtype=wp.vec3, device=device)
+    wp.launch(_make_lattice_eval_kernel(name, dim), dim=len(offsets), device=device,
+              inputs=[wp.array(offsets, dtype=wp.vec3, device=device), h, w, grad])
     return (offsets[:, :dim].astype(np.float64), w.numpy().astype(np.float64),
             grad.numpy()[:, :dim].astype(np.float64))
 

@@ -25,14 +25,6 @@ from .timestep import Clock
 #: substeps launched between two host reads of the device clock (the last ones are no-ops once end_time is hit)
 MAX_SUBSTEPS_PER_SYNC = 32
 
-@wp.kernel
-def _stop_below_min_dt(cfl_dt: wp.array(dtype=wp.float32), min_dt: float, running: wp.array(dtype=wp.int32)):
-    """Ends a frame graph's loop when the CFL step collapses below ``min_dt`` s, to 0 or to NaN (the host then
-    raises SimulationDiverged)."""
-    if not (cfl_dt[0] >= min_dt):
-        running[0] = 0
-
-
 #: the solver class for each ``Numerics.solver``
 SOLVER_CLASSES = {"wcsph": WCSPHSolver, "dfsph": DFSPHSolver}
 
@@ -54,14 +46,13 @@ class Simulation:
             again. ``cfl_halvings`` counts the halvings; each one issues a ``RuntimeWarning``. When the retries are
             used up the last ``SimulationDiverged`` propagates (the state is then the diverged one, as without retry).
         cfl_halvings: halvings done so far by the retry (0 in a run that never diverged)
-        frame_graphs: if True (the default), ``advance_to`` runs a frame as one captured graph: its CFL substeps
-            under ``wp.capture_while`` on the clock's ``running`` flag, two substeps per iteration (so the States
-            ping-pong back), captured at the first frame and replayed after (one graph per State parity; a retry's
-            halved factors re-capture). Differences from the plain path: no Python launch per kernel; the particle
-            arrays are reordered into cell order once per frame (at its end) instead of every ``reorder_every``
-            substeps; the divergence guard checks once per frame instead of every 32 substeps (a time step that
-            collapses below ``min_dt`` still stops the loop on the device). Needs CUDA conditional graph nodes
-            (CUDA 12.4+) on a GPU; where they are missing the plain path runs.
+        frame_graphs: if True (the default), ``advance_to`` runs its batches of substeps (up to 32 between two host
+            reads of the clock, as without) as replays of captured graphs of 2, 4, ..., 32 clocked substeps (each
+            batch rounded up to even: a substep past the frame's end is a no-op), captured at first use for each
+            size and State parity, so no kernel is launched from Python. The clock, the divergence guard and the
+            reordering run as in the plain path (per batch); a retry's halved factors re-capture. Results equal the
+            plain path's but for the reordering points (every reorder_every substeps, rounded to a batch). If a
+            capture or launch fails the simulation warns and continues without graphs.
 
     Checkpoints: ``save(path)`` and ``Simulation.load(path)``; see ``warpsph.checkpoint`` for what is and is not
     restored.
@@ -217,9 +208,8 @@ class Simulation:
         self._frame_graphs.clear()  # the graphs hold the old factors
 
     def _advance_to(self, end_time: float) -> None:
-        if self.frame_graphs and self._can_capture_frames():
-            self._advance_graphed(end_time)
         self.clock.set_end_time(end_time)
+        graphs = self.frame_graphs
         with wp.ScopedDevice(self.model.device):
             while True:
                 now = self.time
@@ -231,52 +221,63 @@ class Simulation:
                                              f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
                                              f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
                 batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
+                if graphs and batch > 1:
+                    graphs = self._graphed_substeps(batch, end_time)
+                    if graphs:
+                        self.check_divergence()
+                        continue
                 for _ in range(batch):
                     self._clocked_substep()
                 self.check_divergence()  # on the device; the host reads one flag per batch of substeps
 
-    def _can_capture_frames(self) -> bool:
-        device = wp.get_device(self.model.device)
-        return not device.is_cuda or wp.is_conditional_graph_supported()
-
-    def _advance_graphed(self, end_time: float) -> None:
-        """The frame graph of ``frame_graphs``: substeps on the device until the clock reaches ``end_time`` (or the
-        step collapses below ``min_dt``); ``_advance_to``'s plain loop then finds the frame done, or raises."""
-        self.clock.set_end_time(end_time)
-        if self.time >= end_time:
-            return
-        # what a capture bakes in: the State and acceleration arrays, the numerics' scalars and min_dt
-        key = (id(self.state), id(self._next), id(self.solver.external_accelerations), id(self.model.numerics),
-               self.min_dt)
-        cached = self._frame_graphs.get(key)  # (graph, the objects of the key: kept alive so no id is reused)
-        graph = cached[0] if cached is not None else None
-        with wp.ScopedDevice(self.model.device):
-            if graph is None:
-                state, following, clock, solver = self.state, self._next, self.clock, self.solver
-                solver.step(state, following, None, clock=clock)  # loads the modules: nothing compiles in a capture
-                solver.step(following, state, None, clock=clock)
-                wp.launch(_stop_below_min_dt, dim=1, inputs=[clock.cfl_dt, float(self.min_dt), clock.running])
-
-                def two_substeps():
-                    solver.step(state, following, None, clock=clock)
-                    solver.step(following, state, None, clock=clock)  # a no-op copy once the end time is reached
-                    wp.launch(_stop_below_min_dt, dim=1, inputs=[clock.cfl_dt, float(self.min_dt), clock.running])
-
-                try:
-                    with wp.ScopedCapture(device=self.model.device) as capture:
-                        wp.capture_while(clock.running, two_substeps)
-                except RuntimeError as error:  # e.g. a driver without conditional nodes in nested loops
-                    warnings.warn(f"frame graph capture failed ({error}); running frames without graphs "
-                                  f"(Simulation.frame_graphs = False)", RuntimeWarning, stacklevel=3)
-                    self.frame_graphs = False
-                    return
-                graph = capture.graph
-                self._frame_graphs[key] = (graph, (state, following, solver.external_accelerations,
-                                                   self.model.numerics))
-            wp.capture_launch(graph)
-        self.check_divergence()
+    def _graphed_substeps(self, count: int, end_time: float) -> bool:
+        """About ``count`` clocked substeps (rounded up to even: the extra one is a no-op at the frame's end) as
+        replays of captured graphs of 2, 4, ..., MAX_SUBSTEPS_PER_SYNC substeps, then the reordering if it is due.
+        False (and ``frame_graphs`` off, with a warning) if a graph cannot be captured or launched here."""
+        pairs = (count + 1) // 2
+        size = 1
+        while pairs:
+            if pairs & 1:
+                if not self._launch_substep_graph(2 * size, end_time):
+                    return False
+            pairs >>= 1
+            size *= 2
         if self.reorder_every > 0:
-            self._reorder()  # on the grid of the frame's last substep, as the plain path does
+            self._substeps_since_reorder += 2 * ((count + 1) // 2)
+            if self._substeps_since_reorder >= self.reorder_every:
+                self._reorder()
+        return True
+
+    def _launch_substep_graph(self, substeps: int, end_time: float) -> bool:
+        """Replays (capturing at first use) a graph of ``substeps`` (even) clocked substeps on the current States,
+        towards the clock's ``end_time`` (s)."""
+        # what a capture bakes in: the State and acceleration arrays and the numerics' scalars
+        key = (substeps, id(self.state), id(self._next), id(self.solver.external_accelerations),
+               id(self.model.numerics))
+        cached = self._frame_graphs.get(key)  # (graph, the objects of the key: kept alive so no id is reused)
+        try:
+            if cached is None:
+                state, following, clock, solver = self.state, self._next, self.clock, self.solver
+                # two no-op steps (end time = now: dt = 0) load the modules, so nothing compiles in the capture and
+                # no substep is taken outside the batch (a resumed run then reorders where the original did)
+                clock.set_end_time(self.time)
+                solver.step(state, following, None, clock=clock)
+                solver.step(following, state, None, clock=clock)
+                clock.set_end_time(end_time)
+                with wp.ScopedCapture(device=self.model.device) as capture:
+                    for _ in range(substeps // 2):
+                        solver.step(state, following, None, clock=clock)
+                        solver.step(following, state, None, clock=clock)
+                cached = self._frame_graphs[key] = (capture.graph, (state, following, solver.external_accelerations,
+                                                                    self.model.numerics))
+            wp.capture_launch(cached[0])
+        except RuntimeError as error:
+            self._frame_graphs.pop(key, None)
+            warnings.warn(f"substep graph capture or launch failed ({error}); running substeps without graphs "
+                          f"(Simulation.frame_graphs = False)", RuntimeWarning, stacklevel=4)
+            self.frame_graphs = False
+            return False
+        return True
 
     def substep(self) -> None:
         """One CFL substep, not clipped to any frame end."""
@@ -465,7 +466,7 @@ class Simulation:
                    "output": str(out) if out is not None else None, "clamped": self.clamped_count,
                    "obstacle_penetrations": self.obstacle_penetrations,
                    "device": str(self.model.device), "frame_substeps": frame_substeps,
-                   "frame_graphs": bool(self.frame_graphs and self._can_capture_frames())}
+                   "frame_graphs": bool(self.frame_graphs)}
         iterations = self.solver_iterations()
         if iterations:
             substeps = max(summary["substeps"], 1)
