@@ -73,7 +73,8 @@ def test_frame_graph_stops_a_diverging_run():
     import warpsph as ws
 
     sim = dam_break(dim=2, spacing=0.1 / 12).build(device="cpu", cfl=2.0, force_factor=10.0)
-    assert sim.frame_graphs
+    assert not sim.frame_graphs  # the default on the CPU
+    sim.frame_graphs = True
     with pytest.raises(ws.SimulationDiverged):
         for k in range(1, 11):
             sim.advance_to(0.02 * k)
