@@ -2,7 +2,8 @@
 
 Every frame is one graph: the user's stirring kernel, then ``wp.capture_while`` on the clock's device-side
 ``running`` flag around the solver's CFL substeps, so the host never waits for the device inside a frame (the graph
-is captured once and replayed; on the CPU Warp 1.19 replays it too). ``--no-graph`` runs the same launches eagerly.
+is captured once and replayed; on the CPU only: on CUDA, Warp 1.19, the hash-grid build inside a conditional body
+does not instantiate). ``--no-graph`` runs the same launches eagerly.
 
     python examples/stirred_tank.py                   # CPU, 200 particles, 0.5 s of physical time, seconds
     python examples/stirred_tank.py --out stir.usdc   # also write a USD cache (Blender, usdview)
@@ -76,7 +77,9 @@ def main(argv=None) -> list[float]:
         wp.capture_while(clock.running, two_substeps)
 
     graph = None
-    if not args.no_graph and (device.is_cpu or wp.is_conditional_graph_supported()):
+    # CPU only: on CUDA (Warp 1.19, measured on an H100) the hash-grid build inside the capture_while body makes
+    # the graph fail to instantiate, so there the frame runs eagerly (Simulation.frame_graphs replays fixed batches)
+    if not args.no_graph and device.is_cpu:
         clock.set_end_time(0.0)
         solver.step(state_a, state_b, None, clock=clock)  # dt = 0: loads the kernels before capture
         wp.launch(stir, dim=n, device=device, inputs=[state_a.positions, state_a.velocities, clock.time, centre,

@@ -186,7 +186,8 @@ def test_captured_steps_replay_like_eager_steps(device):
 
 def test_capture_while_frame_matches_simulation_advance(device):
     """One frame as a graph: Clock.advance_end_time, then wp.capture_while(clock.running, two clocked substeps)
-    reaches the frame's end on the device with no host read, taking the same CFL substeps as Simulation.advance_to."""
+    reaches the frame's end on the device with no host read, taking the same CFL substeps as Simulation.advance_to.
+    On the CPU; on CUDA the graph does not instantiate (a Warp limitation, pinned below)."""
     if wp.get_device(device).is_cuda and not wp.is_conditional_graph_supported():
         pytest.skip("CUDA conditional graph nodes need CUDA 12.4+ (toolkit and driver)")
     frame = 0.01  # s
@@ -207,6 +208,13 @@ def test_capture_while_frame_matches_simulation_advance(device):
         with wp.ScopedCapture(device=device) as capture:
             clock.advance_end_time(frame)
             wp.capture_while(clock.running, two_substeps)
+    if wp.get_device(device).is_cuda:
+        # Measured on an H100 (Warp 1.19.0, driver 580): a wp.HashGrid.build inside a conditional (capture_while)
+        # body makes the graph fail to instantiate. This pins the limitation (and fails once Warp lifts it);
+        # Simulation.frame_graphs replays fixed-size graphs instead (test_graph_capture.py).
+        with pytest.raises(RuntimeError, match="Graph creation error"):
+            wp.capture_launch(capture.graph)
+        return
     wp.capture_launch(capture.graph)
     wp.capture_launch(capture.graph)
     assert graphed.time == pytest.approx(2 * frame, abs=1e-15) and reference.time == pytest.approx(2 * frame, abs=1e-15)
