@@ -18,7 +18,6 @@ Writes results/dfsph.json.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import pathlib
@@ -32,10 +31,9 @@ G = 9.81
 
 
 def load_scene_module():
-    spec = importlib.util.spec_from_file_location("dam_break", ROOT / "scenes" / "dam_break.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from warpsph.cli import load_scene_module as load
+
+    return load(ROOT / "scenes" / "dam_break.py")
 
 
 def wendland_c2(r: np.ndarray, h: float, dim: int) -> np.ndarray:

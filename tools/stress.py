@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import math
 import pathlib
 import time
@@ -92,11 +91,10 @@ QUICK_CFL = {"wcsph": (0.25, 1.0, 2.0), "dfsph": (0.4, 1.0, 2.0)}
 
 
 def load_scene(key: str):
+    from warpsph.cli import load_scene_module
+
     module_name, params, duration, _ = SCENES[key]
-    spec = importlib.util.spec_from_file_location(module_name, ROOT / "scenes" / f"{module_name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.make_scene(**params), duration
+    return load_scene_module(ROOT / "scenes" / f"{module_name}.py").make_scene(**params), duration
 
 
 def build(key: str, cfl: float, changes: dict, device="cpu"):
