@@ -46,8 +46,8 @@ class Simulation:
             again. ``cfl_halvings`` counts the halvings; each one issues a ``RuntimeWarning``. When the retries are
             used up the last ``SimulationDiverged`` propagates (the state is then the diverged one, as without retry).
         cfl_halvings: halvings done so far by the retry (0 in a run that never diverged)
-        frame_graphs: if True (the default on CUDA; False on the CPU, where it measured no faster), ``advance_to``
-            runs its batches of substeps (up to 32 between two host
+        frame_graphs: if True (the default for WCSPH on CUDA; False on the CPU, where it measured no faster, and
+            for DFSPH, whose captured solver loops have not run on a GPU yet), ``advance_to`` runs its batches of substeps (up to 32 between two host
             reads of the clock, as without) as replays of captured graphs of 2, 4, ..., 32 clocked substeps (each
             batch rounded up to even: a substep past the frame's end is a no-op), captured at first use for each
             size and State parity, so no kernel is launched from Python. The clock, the divergence guard and the
@@ -83,7 +83,9 @@ class Simulation:
         self.min_dt = 1e-4 * model.numerics.cfl * cfl_length / model.speed_of_sound
         self.retry_diverged_frames = retry_diverged_frames
         self.cfl_halvings = 0
-        self.frame_graphs = wp.get_device(model.device).is_cuda
+        # on by default where graph replay of substeps was measured on a GPU (WCSPH on an H100); DFSPH's captured
+        # solver loops (conditional nodes) have not run on CUDA yet, so there it is opt-in
+        self.frame_graphs = wp.get_device(model.device).is_cuda and model.numerics.solver == "wcsph"
         self._frame_graphs = {}  # ids of what a capture bakes in -> (graph, those objects)
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of
         #: substeps; 0 in a healthy run: the wall particles keep the fluid about dx/2 outside an obstacle)
