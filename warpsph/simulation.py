@@ -46,14 +46,14 @@ class Simulation:
             again. ``cfl_halvings`` counts the halvings; each one issues a ``RuntimeWarning``. When the retries are
             used up the last ``SimulationDiverged`` propagates (the state is then the diverged one, as without retry).
         cfl_halvings: halvings done so far by the retry (0 in a run that never diverged)
-        frame_graphs: if True (the default for WCSPH on CUDA; False on the CPU, where it measured no faster, and
-            for DFSPH, whose captured solver loops have not run on a GPU yet), ``advance_to`` runs its batches of substeps (up to 32 between two host
-            reads of the clock, as without) as replays of captured graphs of 2, 4, ..., 32 clocked substeps (each
-            batch rounded up to even: a substep past the frame's end is a no-op), captured at first use for each
-            size and State parity, so no kernel is launched from Python. The clock, the divergence guard and the
-            reordering run as in the plain path (per batch); a retry's halved factors re-capture. Results equal the
-            plain path's but for the reordering points (every reorder_every substeps, rounded to a batch). If a
-            capture or launch fails the simulation warns and continues without graphs.
+        frame_graphs: if True, ``advance_to`` runs its batches of substeps (up to 32 between two host reads of the
+            clock, as without) as replays of captured graphs of 2, 4, ..., 32 clocked substeps (each batch rounded
+            up to even: a substep past the frame's end is a no-op), captured at first use for each size and State
+            parity, so no kernel is launched from Python. The clock, the divergence guard and the reordering run as
+            in the plain path (per batch); a retry's halved factors re-capture. Results equal the plain path's but
+            for the reordering points (every reorder_every substeps, rounded to a batch). If a capture or launch
+            fails the simulation warns and continues without graphs. Default: True for WCSPH on CUDA; False on the
+            CPU (measured no faster there) and for DFSPH (its captured solver loops have not run on a GPU yet).
 
     Checkpoints: ``save(path)`` and ``Simulation.load(path)``; see ``warpsph.checkpoint`` for what is and is not
     restored.
@@ -400,10 +400,10 @@ class Simulation:
     # ---- frames ---------------------------------------------------------------------------------------------
     def run(self, duration: float, fps: float = 30.0, out=None, *, attributes=(), progress: bool = True,
             on_frame=None, usd_mode: str = "auto", vtk_out=None) -> dict:
-        """Simulates ``duration`` s (rounded to whole frames), writing ``fps`` frames per second (frame 0 is the start)
-        to the USD cache ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle primvars
-        ("density", "pressure", "speed"). ``vtk_out`` (a .pvd path) also writes the frames for ParaView. ``on_frame(sim, frame)`` is
-        called after each frame. Returns a summary dict:
+        """Simulates ``duration`` s (rounded to whole frames), writing ``fps`` frames per second (frame 0 is the
+        start) to the USD cache ``out`` (.usd/.usda/.usdc; None: no file). ``attributes`` picks per-particle
+        primvars ("density", "pressure", "speed"). ``vtk_out`` (a .pvd path) also writes the frames for ParaView.
+        ``on_frame(sim, frame)`` is called after each frame. Returns a summary dict:
 
             particles, boundary_particles, substeps, frames (written, frame 0 included), wall_time_s, simulated_s,
             output, clamped, device, frame_graphs (whether the frames ran as captured graphs);
