@@ -62,6 +62,9 @@ SCENES = {
     "dam_break": ("dam_break", {"dim": 2, "a": 0.1, "spacing": 0.01}, 0.3, math.sqrt(2 * 9.81 * 0.2)),
     "dropped_column": ("dropped_column", {"dim": 2}, 0.3, math.sqrt(2 * 9.81 * 0.12)),
     "colliding_columns": ("colliding_columns", {"dim": 2}, 0.2, 1.5),
+    # 3D, coarse enough for a CPU sweep: 1000 and 1264 fluid particles
+    "dam_break_3d": ("dam_break", {"dim": 3, "a": 0.1, "spacing": 0.01}, 0.3, math.sqrt(2 * 9.81 * 0.2)),
+    "dropped_column_3d": ("dropped_column", {"dim": 3, "spacing": 0.01}, 0.3, math.sqrt(2 * 9.81 * 0.12)),
 }
 VARIATIONS = [("default", {})] + [(f"c0x{m}", {"c0_multiplier": m}) for m in (0.5, 2.0)] + \
     [(f"alpha={a}", {"alpha": a}) for a in (0.0, 0.02, 0.5)] + \
@@ -82,6 +85,8 @@ def default_setups() -> list[tuple[str, str, dict]]:
     for scene in ("dam_break", "dropped_column"):
         out += [(f"dfsph {scene} {v}", scene, {"solver": "dfsph", **kw}) for v, kw in DFSPH_VARIATIONS]
     out.append(("dfsph colliding_columns default", "colliding_columns", {"solver": "dfsph"}))
+    for scene in ("dam_break_3d", "dropped_column_3d"):  # the 3D set-ups at the defaults only
+        out += [(f"{scene} default", scene, {"solver": "wcsph"}), (f"dfsph {scene} default", scene, {"solver": "dfsph"})]
     return out
 
 

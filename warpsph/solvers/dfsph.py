@@ -192,6 +192,9 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     then resists its approach, which the summation density alone lets through until it is inside the wall layer
     (Numerics.wall_impact_pressure)."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
+    # the walls' part of the rate is summed apart only where the impact option reads it (the default path keeps
+    # the single running sum, so its rounding is unchanged)
+    split_wall_rate = cfg.wall_impact_pressure and not divergence
 
     @wp.kernel(module="unique")
     def source_pass(
@@ -233,7 +236,11 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                 for n in range(wall_counts[i]):
                     k = entries[last - n, i]
                     x_ik = x_i - boundary_positions[k]
-                    wall_rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
+                    wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
+                    if wp.static(split_wall_rate):
+                        wall_rate += wall_term
+                    else:
+                        rate += wall_term
         else:
             for j in wp.hash_grid_query(fluid_grid, x_i, h):
                 if j != i:
@@ -246,8 +253,13 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     x_ik = x_i - boundary_positions[k]
                     r = wp.length(x_ik)
                     if r < h:
-                        wall_rate += rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
-        rate += wall_rate
+                        wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
+                        if wp.static(split_wall_rate):
+                            wall_rate += wall_term
+                        else:
+                            rate += wall_term
+        if wp.static(split_wall_rate):
+            rate += wall_rate
         rho_i = densities[i]
         rho_start = rho_i  # the density the predicted compression starts from
         if wp.static(cfg.wall_impact_pressure and not divergence):
