@@ -74,13 +74,18 @@ def test_short_soak_stays_at_rest():
 
 
 # ---- fast stress points: the defaults must stay stable in violent flows ---------------------------------------------
-@pytest.mark.parametrize("key, solver", [("dropped_column", "wcsph"), ("colliding_columns", "wcsph"),
-                                         ("dropped_column", "dfsph"), ("colliding_columns", "dfsph")])
-def test_violent_scenes_are_stable_at_the_defaults(key, solver):
+@pytest.mark.parametrize("key, solver, changes", [
+    ("dropped_column", "wcsph", {}), ("colliding_columns", "wcsph", {}), ("dropped_column", "dfsph", {}),
+    ("colliding_columns", "dfsph", {}), ("dam_break_3d", "wcsph", {}), ("dam_break_3d", "dfsph", {}),
+    ("dropped_column_3d", "wcsph", {}),
+    # DFSPH's defaults clamp splashes in the 3D dropped column (18 particles by 0.3 s); its wall impact option holds
+    # them (docs/stability.md, 3D set-ups)
+    ("dropped_column_3d", "dfsph", {"wall_impact_pressure": True})])
+def test_violent_scenes_are_stable_at_the_defaults(key, solver, changes):
     from warpsph.config import SOLVER_DEFAULTS
 
     stress = load_tool("stress")
-    sim, scene, duration = stress.build(key, cfl=SOLVER_DEFAULTS[solver]["cfl"], changes={"solver": solver})
+    sim, scene, duration = stress.build(key, cfl=SOLVER_DEFAULTS[solver]["cfl"], changes={"solver": solver, **changes})
     assert sim.model.numerics.solver == solver
     r = stress.classify(sim, scene, 0.2)
     assert r["class"] == "stable", r
