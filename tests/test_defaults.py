@@ -89,7 +89,9 @@ def test_wall_artificial_viscosity_normal_only_resists_motion_into_the_wall(devi
         scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0))
         scene.add_tank(lower=(0.0, 0.0), upper=(0.2, 0.1))
         scene.add_fluid_block(lower=(0.1, 0.5 * dx), upper=(0.1 + dx, 1.5 * dx), velocity=(0.3, -0.3))
-        sim = scene.build(device=device, solver=solver, c0=10.0, reorder_every=0, **numerics)
+        # the impact term (DFSPH's default) would stop the approach whatever the viscosity: off, to see the latter
+        sim = scene.build(device=device, solver=solver, c0=10.0, reorder_every=0, wall_impact_pressure=False,
+                          **numerics)
         sim.advance(0.002)
         return sim.velocities()[0].astype(np.float64)
 
@@ -141,7 +143,8 @@ def test_wall_impact_pressure_is_checked():
     assert Numerics().validated(2).wall_impact_pressure is False
     with pytest.raises(ValueError, match="wall_impact_pressure"):
         Numerics(wall_impact_pressure=1).validated(2)
-    assert Numerics(solver="dfsph", wall_impact_pressure=True).validated(2).wall_impact_pressure is True
+    assert Numerics(solver="dfsph").validated(2).wall_impact_pressure is True  # DFSPH's default (docs/stability.md)
+    assert Numerics(solver="dfsph", wall_impact_pressure=False).validated(2).wall_impact_pressure is False
 
 
 def test_dfsph_wall_impact_pressure_stops_a_deficient_particle(device):
@@ -150,10 +153,10 @@ def test_dfsph_wall_impact_pressure_stops_a_deficient_particle(device):
     approaches the wall, and one sliding along the floor is untouched (bitwise)."""
     common = dict(solver="dfsph", alpha=0.1, wall_artificial_viscosity="normal")
     slide_on = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=True, **common)
-    slide_off = approaching_particle(device, (1.0, 0.0), **common)
+    slide_off = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=False, **common)
     np.testing.assert_array_equal(slide_on, slide_off)
     fall_on = approaching_particle(device, (0.0, -3.0), wall_impact_pressure=True, **common)
-    fall_off = approaching_particle(device, (0.0, -3.0), **common)
+    fall_off = approaching_particle(device, (0.0, -3.0), wall_impact_pressure=False, **common)
     assert fall_off[1] < -2.0, fall_off  # nothing resists the approach but the wall viscosity
     assert fall_on[1] > -0.5, (fall_on, fall_off)  # the approach is removed
     assert abs(fall_on[0]) < 1e-3

@@ -95,9 +95,10 @@ def test_wall_impact_pressure_compiled_only_when_on():
 
 def test_dfsph_wall_impact_pressure_compiled_only_when_on():
     """DFSPH's counterpart (the density prediction of particles approaching a wall starts from max(rho_i, rho0)) adds a
-    max (Warp may emit it more than once) to the constant-density residual pass; the default build has none of it."""
+    max (Warp may emit it more than once) to the constant-density residual pass (on by default for DFSPH); a build
+    with it off has none of it."""
     def max_calls(**numerics) -> int:
         sim = dam_break(dim=2, spacing=0.02).build(device="cpu", solver="dfsph", **numerics)
         return len(re.findall(r"wp::max\(", generated_cpu_source(sim.solver._density_source_kernel)))
 
-    assert max_calls(wall_impact_pressure=True) > max_calls()
+    assert max_calls() == max_calls(wall_impact_pressure=True) > max_calls(wall_impact_pressure=False)

@@ -78,9 +78,8 @@ def test_short_soak_stays_at_rest():
     ("dropped_column", "wcsph", {}), ("colliding_columns", "wcsph", {}), ("dropped_column", "dfsph", {}),
     ("colliding_columns", "dfsph", {}), ("dam_break_3d", "wcsph", {}), ("dam_break_3d", "dfsph", {}),
     ("dropped_column_3d", "wcsph", {}),
-    # DFSPH's defaults clamp splashes in the 3D dropped column (18 particles by 0.3 s); its wall impact option holds
-    # them (docs/stability.md, 3D set-ups)
-    ("dropped_column_3d", "dfsph", {"wall_impact_pressure": True})])
+    # without its default wall impact term DFSPH clamps splashes here (18 particles by 0.3 s; docs/stability.md)
+    ("dropped_column_3d", "dfsph", {})])
 def test_violent_scenes_are_stable_at_the_defaults(key, solver, changes):
     from warpsph.config import SOLVER_DEFAULTS
 

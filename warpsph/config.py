@@ -21,10 +21,12 @@ WALL_PRESSURES = ("mirrored", "akinci2012")
 
 #: per-solver defaults of the keywords whose default is None (resolved by ``Numerics.validated``)
 SOLVER_DEFAULTS = {
-    "wcsph": {"density": "continuity", "boundary_density": "mirrored", "cfl": 0.25, "force_factor": 0.25},
+    "wcsph": {"density": "continuity", "boundary_density": "mirrored", "cfl": 0.25, "force_factor": 0.25,
+              "wall_impact_pressure": False},
     # DFSPH: summation density with Akinci 2012 walls (Bender & Koschier 2017, Sec. 3), CFL 0.4 (their Sec. 6)
     "dfsph": {"density": "summation", "boundary_density": "akinci2012", "cfl": 0.4,
-              "force_factor": 0.08},  # DFSPH: measured in the resting tank (README; timestep.py)
+              "force_factor": 0.08,  # DFSPH: measured in the resting tank (README; timestep.py)
+              "wall_impact_pressure": True},  # holds the 3D dropped column's splashes (docs/stability.md)
 }
 WALL_VELOCITIES = ("adami2012", "rest")
 
@@ -131,7 +133,8 @@ class Numerics:
             ``"normal"`` (WCSPH and DFSPH): the wall term sees only the component of v_i along the wall particle's unit
             normal n_k (Model.boundary_normals), v_i -> (v_i . n_k) n_k: it still resists motion into the wall but
             exerts no tangential friction.
-        wall_impact_pressure: stop fast thin splashes at walls without tangential friction (default False).
+        wall_impact_pressure: stop fast thin splashes at walls without tangential friction (default None: False
+            for WCSPH, True for DFSPH).
             WCSPH: add to each fluid-wall pair's pressure the impact term of a linearised Riemann problem between
             the fluid particle and its free-slip mirror behind the wall (Zhang, Hu & Adams 2017, J. Comput. Phys.
             335, with their low-dissipation limiter): rho_i dU min(3 dU, c0), dU = 2 (the speed towards the wall
@@ -213,7 +216,7 @@ class Numerics:
     neighbour_capacity: int | None = None
     neighbour_skin: float = 0.0
     wall_artificial_viscosity: bool | str = True
-    wall_impact_pressure: bool = False
+    wall_impact_pressure: bool | None = None
 
     def validated(self, dim: int) -> "Numerics":
         check_choice("solver", self.solver, SOLVERS)
@@ -236,8 +239,9 @@ class Numerics:
         if not (isinstance(self.wall_artificial_viscosity, bool) or self.wall_artificial_viscosity == "normal"):
             raise ValueError(f"wall_artificial_viscosity must be True, False or 'normal'; got "
                              f"{self.wall_artificial_viscosity!r}")
-        if not isinstance(self.wall_impact_pressure, bool):
-            raise ValueError(f"wall_impact_pressure must be True or False; got {self.wall_impact_pressure!r}")
+        if not isinstance(resolved["wall_impact_pressure"], bool):
+            raise ValueError(f"wall_impact_pressure must be True, False or None (by solver); got "
+                             f"{self.wall_impact_pressure!r}")
         ratio = DEFAULT_SUPPORT_RATIO[dim] if self.support_ratio is None else self.support_ratio
         ratio = check_positive("support_ratio", ratio)
         if not 1.0 <= ratio <= 6.0:
