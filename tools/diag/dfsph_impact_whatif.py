@@ -1,6 +1,6 @@
 """What-if: the DFSPH Pareto points and stress set-ups with wall_impact_pressure=True (CPU)."""
 import sys, time, csv
-sys.path.insert(0, "tools")
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
 import warp as wp
 wp.config.quiet = True
 import pareto, stress
