@@ -77,9 +77,7 @@ def test_short_soak_stays_at_rest():
 @pytest.mark.parametrize("key, solver, changes", [
     ("dropped_column", "wcsph", {}), ("colliding_columns", "wcsph", {}), ("dropped_column", "dfsph", {}),
     ("colliding_columns", "dfsph", {}), ("dam_break_3d", "wcsph", {}), ("dam_break_3d", "dfsph", {}),
-    ("dropped_column_3d", "wcsph", {}),
-    # without its default wall impact term DFSPH clamps splashes here (18 particles by 0.3 s; docs/stability.md)
-    ("dropped_column_3d", "dfsph", {})])
+    ("dropped_column_3d", "wcsph", {}), ("dropped_column_3d", "dfsph", {})])
 def test_violent_scenes_are_stable_at_the_defaults(key, solver, changes):
     from warpsph.config import SOLVER_DEFAULTS
 
