@@ -399,8 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"comma-separated per-particle primvars to write: {','.join(ATTRIBUTES)}")
     run.add_argument("--quiet", action="store_true", help="no progress bar or Warp messages")
     run.add_argument("--no-frame-graphs", action="store_true",
-                     help="launch every substep's kernels from Python instead of replaying one captured graph per "
-                          "frame (Simulation.frame_graphs = False; for comparison and debugging)")
+                     help="launch every substep's kernels from Python instead of replaying captured graphs of "
+                          "substeps (Simulation.frame_graphs = False; for comparison and debugging)")
     run.set_defaults(func=cmd_run)
 
     bench = sub.add_parser("bench", help="time substeps of a dam break against Warp's SPH example",
@@ -421,8 +421,8 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("cases", nargs="*", metavar="CASE", help="case names (default: all registered cases)")
     val.add_argument("--device", default=None, help="Warp device: cpu, cuda, cuda:0, ... (default: CUDA if present)")
     val.add_argument("--level", type=int, default=0,
-                     help="resolution level: 0 = coarse (CI), 1, 2 = finer, 3 = GPU-sized; levels >= 1 also run the coarser "
-                          "levels of convergence cases for self-convergence (default 0)")
+                     help="resolution level: 0 = coarse (CI), 1, 2 = finer, 3 = GPU-sized; levels >= 1 also run the "
+                          "coarser levels of convergence cases for self-convergence (default 0)")
     val.add_argument("--numerics", action="append", metavar="NAME=VALUE",
                      help="Scene.build keyword for every case's runs, e.g. solver=dfsph (repeatable; see "
                           "warpsph.Numerics); marked in the case names as [dfsph]")

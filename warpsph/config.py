@@ -66,7 +66,8 @@ class SolverConfig:
     #: Monaghan artificial viscosity also between fluid and wall particles (Numerics.wall_artificial_viscosity):
     #: True (full term), False (none) or "normal" (only the velocity component along the wall particle's normal)
     wall_artificial_viscosity: bool | str = True
-    #: Riemann-solver impact pressure in the fluid-wall pressure term (Numerics.wall_impact_pressure; WCSPH)
+    #: the wall impact term (Numerics.wall_impact_pressure): WCSPH's Riemann-solver pressure in the fluid-wall pairs,
+    #: DFSPH's density prediction from max(rho, rho0) for particles approaching a wall
     wall_impact_pressure: bool = False
 
     @property

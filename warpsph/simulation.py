@@ -238,17 +238,14 @@ class Simulation:
         replays of captured graphs of 2, 4, ..., MAX_SUBSTEPS_PER_SYNC substeps, then the reordering if it is due.
         False (and ``frame_graphs`` off, with a warning) if a graph cannot be captured or launched here."""
         pairs = (count + 1) // 2
-        size = 1
-        while pairs:
-            if pairs & 1:
+        remaining, size = pairs, 1
+        while remaining:
+            if remaining & 1:
                 if not self._launch_substep_graph(2 * size, end_time):
                     return False
-            pairs >>= 1
+            remaining >>= 1
             size *= 2
-        if self.reorder_every > 0:
-            self._substeps_since_reorder += 2 * ((count + 1) // 2)
-            if self._substeps_since_reorder >= self.reorder_every:
-                self._reorder()
+        self._count_substeps_for_reorder(2 * pairs)
         return True
 
     def _launch_substep_graph(self, substeps: int, end_time: float) -> bool:
@@ -291,8 +288,12 @@ class Simulation:
         """One CFL substep against the clock's end time (a no-op once it is reached)."""
         self.solver.step(self.state, self._next, None, clock=self.clock)
         self.state, self._next = self._next, self.state
+        self._count_substeps_for_reorder(1)
+
+    def _count_substeps_for_reorder(self, substeps: int) -> None:
+        """Counts ``substeps`` towards the next reordering and reorders once ``reorder_every`` are reached."""
         if self.reorder_every > 0:
-            self._substeps_since_reorder += 1
+            self._substeps_since_reorder += substeps
             if self._substeps_since_reorder >= self.reorder_every:
                 self._reorder()
 

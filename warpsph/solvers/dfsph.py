@@ -192,8 +192,8 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     then resists its approach, which the summation density alone lets through until it is inside the wall layer
     (Numerics.wall_impact_pressure)."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
-    # the walls' part of the rate is summed apart only where the impact option reads it (the default path keeps
-    # the single running sum, so its rounding is unchanged)
+    # the walls' part of the rate is summed apart only where the impact option reads it (without the option the
+    # single running sum is kept, so its rounding is unchanged)
     split_wall_rate = cfg.wall_impact_pressure and not divergence
 
     @wp.kernel(module="unique")
@@ -262,7 +262,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
             rate += wall_rate
         rho_i = densities[i]
         rho_start = rho_i  # the density the predicted compression starts from
-        if wp.static(cfg.wall_impact_pressure and not divergence):
+        if wp.static(split_wall_rate):
             if wall_rate > 0.0:  # approaching the walls
                 rho_start = wp.max(rho_i, rest_density)
         step = dt[0]
