@@ -283,7 +283,8 @@ def markdown_tables(rows: list[dict], cost: str = "process_cpu_time_s") -> str:
     for r in rows:
         for k in ("pareto_front_error", "pareto_height_error"):
             r[k] = str(r.get(k)) == "True"
-    out = ["| DFSPH point | front err | CPU s | cheapest WCSPH point with <= front err | its front err | its CPU s | "
+    unit = "CPU s" if cost == "process_cpu_time_s" else "wall s"
+    out = [f"| DFSPH point | front err | {unit} | cheapest WCSPH point with <= front err | its front err | its {unit} | "
            "DFSPH / WCSPH |", "|---|---|---|---|---|---|---|"]
     for c in equal_error_comparison(rows, cost):
         if c["wcsph"] is None:
@@ -331,14 +332,16 @@ def main(argv=None) -> None:
     ap.add_argument("--until", type=float, default=None, help="last dimensionless time T compared (default: all)")
     ap.add_argument("--out", default=str(ROOT / "results"))
     ap.add_argument("--table", metavar="CSV", default=None,
-                    help="print docs/pareto.md's Markdown tables (DFSPH vs WCSPH, every point) from a CSV and exit")
+                    help="print docs/pareto.md's Markdown tables (DFSPH vs WCSPH, every point) from a CSV and exit "
+                         "(--cost wall for a GPU run)")
     ap.add_argument("--replot", metavar="CSV", default=None,
                     help="only redraw the PNG (next to the CSV) from a CSV this tool wrote")
     args = ap.parse_args(argv)
     if args.replot:
         return replot(pathlib.Path(args.replot), args.cost)
     if args.table:
-        return print(markdown_tables(read_rows(pathlib.Path(args.table))))
+        cost = {"cpu": "process_cpu_time_s", "wall": "wall_time_s"}[args.cost or "cpu"]
+        return print(markdown_tables(read_rows(pathlib.Path(args.table)), cost))
     points = sweep_2d() if args.dim == 2 else sweep_3d(tuple(args.levels))
     if args.list:
         for name, (solver, n, changes) in points.items():
