@@ -40,11 +40,16 @@ def assert_same_run(a, b):
     np.testing.assert_array_equal(a.pressures(), b.pressures())
 
 
-@pytest.mark.parametrize("numerics", [{"density": "continuity"}, {"density": "summation"}, {"solver": "dfsph"}],
-                         ids=["continuity", "summation", "dfsph"])
+VERLET = {"neighbour_list": True, "neighbour_skin": 0.2, "reorder_every": 0}  # no reordering: no forced rebuilds
+
+
+@pytest.mark.parametrize("numerics", [{"density": "continuity"}, {"density": "summation"}, {"solver": "dfsph"},
+                                      VERLET, {"solver": "dfsph", **VERLET}],
+                         ids=["continuity", "summation", "dfsph", "verlet", "dfsph-verlet"])
 def test_resumed_run_is_bitwise_identical(device, tmp_path, numerics):
     """WCSPH in both density modes, and DFSPH, whose warm starts (per particle, reordered with the particles) and
-    last time step carry over between steps and must be in the checkpoint."""
+    last time step carry over between steps and must be in the checkpoint; with a Verlet neighbour list its skin
+    list and reference positions carry over too (a rebuilt list sums the pairs in another order)."""
     n_frames, k = 8, 3
     straight = small_dam_break(device, obstacle=True, **numerics)
     run_frames(straight, 1, n_frames)
@@ -59,6 +64,39 @@ def test_resumed_run_is_bitwise_identical(device, tmp_path, numerics):
     assert straight.time == n_frames / FPS
     assert_same_run(straight, resumed)
     assert np.ptp(straight.positions()[:, 0]) > 0.15  # the column did collapse: the comparison is not of a still state
+
+
+def test_periodic_run_resumes(tmp_path):
+    """The periodic axes are part of the saved scene: a channel periodic along x resumes bitwise (without them the
+    rebuilt scene had walls on the periodic faces and the load was refused)."""
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -9.81), periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.2, 0.1))
+    scene.add_fluid_block((0.0, 0.0), (0.2, 0.06), velocity=(0.1, 0.0))
+    straight, first = scene.build(device="cpu"), scene.build(device="cpu")
+    for sim in (straight, first):
+        sim.advance_to(0.01)  # the same frame ends: a step clipped at 0.01 s is part of both runs
+    straight.advance_to(0.03)
+    resumed = ws.Simulation.load(first.save(tmp_path / "channel.npz"), device="cpu")
+    assert resumed.scene.periodic == (0,) and resumed.model.boundary_count == straight.model.boundary_count
+    resumed.advance_to(0.03)
+    assert_same_run(straight, resumed)
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_checkpoint_keeps_reordering_settings(tmp_path, solver):
+    """reorder_every and frame_graphs (graph replays reorder at batch ends) move the reordering points, so they are
+    saved: a run with both changed from their defaults resumes bitwise."""
+    def build():
+        sim = small_dam_break("cpu", solver=solver)
+        sim.reorder_every, sim.frame_graphs = 3, True
+        return sim
+    straight, first = build(), build()
+    run_frames(straight, 1, 6)
+    run_frames(first, 1, 2)
+    resumed = ws.Simulation.load(first.save(tmp_path / "r.npz"), device="cpu")
+    assert resumed.reorder_every == 3 and resumed.frame_graphs
+    run_frames(resumed, 3, 6)
+    assert_same_run(straight, resumed)
 
 
 def test_checkpoint_keeps_changed_coefficients_and_settings(tmp_path):
@@ -150,6 +188,38 @@ def test_retry_restores_the_frame_start_and_halves_the_factors():
     fresh = small_dam_break("cpu", cfl=2.0 / 2**k, force_factor=10.0 / 2**k, viscous_factor=0.125 / 2**k)
     run_frames(fresh, 1, 10)
     assert_same_run(sim, fresh)
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_retried_frame_runs_at_the_halved_factors(solver):
+    """One divergence (injected into the guard) in frame 1 of the obstacle scene: the retry restores the frame's
+    start and runs it at halved factors, so the run equals a fresh one started at those factors, for both solvers
+    (DFSPH once kept reading the original factors), and the discarded attempt leaves no obstacle penetration count
+    behind."""
+    sim = small_dam_break("cpu", obstacle=True, solver=solver)
+    sim.retry_diverged_frames = 1
+    guard, fired = sim.check_divergence, []
+
+    def diverge_once():
+        guard()
+        if not fired and sim.time > 0.01:
+            fired.append(sim.time)
+            sim.obstacle_penetrations = 5  # as a blown-up attempt would leave it
+            raise ws.SimulationDiverged("injected", time=sim.time, frame=1, quantity="speed")
+
+    sim.check_divergence = diverge_once
+    with pytest.warns(RuntimeWarning, match="Retrying from t = 0 s"):
+        run_frames(sim, 1, 3)
+    assert fired and sim.cfl_halvings == 1
+    n = sim.model.numerics
+    fresh = small_dam_break("cpu", obstacle=True, solver=solver, cfl=n.cfl, force_factor=n.force_factor,
+                            viscous_factor=n.viscous_factor)
+    original = small_dam_break("cpu", obstacle=True, solver=solver)
+    for run in (fresh, original):
+        run_frames(run, 1, 3)
+    assert sim.substeps > original.substeps  # the halved factors took effect
+    assert_same_run(sim, fresh)
+    assert sim.obstacle_penetrations == fresh.obstacle_penetrations == 0
 
 
 def test_retry_gives_up_after_its_limit_and_is_off_by_default():

@@ -4,17 +4,20 @@ A checkpoint is one NumPy ``.npz`` file, read with ``allow_pickle=False`` (nothi
 
 - ``meta``: a JSON string: ``format`` (``"warpsph-checkpoint"``), ``version`` (:data:`FORMAT_VERSION`), the
   warpsph version that wrote it, the Scene's description (dim, spacing in m, gravity in m/s^2, rest density in
-  kg/m^3, kinematic viscosity in m^2/s, tank, fluid blocks with their velocities, obstacles, all in SI units), the
-  validated ``Numerics`` in force when saved (a retried frame may have halved the CFL factors), the Model's derived
-  scalars (support radius, c0, particle volume, gradient scale: compared after the rebuild), the Simulation's frame
-  counter, ``speed_limit`` (m/s), ``min_dt`` (s), ``retry_diverged_frames``, ``cfl_halvings``,
-  ``obstacle_penetrations`` and the substeps since the last reordering into cell order;
+  kg/m^3, kinematic viscosity in m^2/s, tank, fluid blocks with their velocities, obstacles, periodic axes, all in
+  SI units), the validated ``Numerics`` in force when saved (a retried frame may have halved the CFL factors), the
+  Model's derived scalars (support radius, c0, particle volume, gradient scale: compared after the rebuild), the
+  Simulation's frame counter, ``speed_limit`` (m/s), ``min_dt`` (s), ``retry_diverged_frames``, ``cfl_halvings``,
+  ``obstacle_penetrations``, the substeps since the last reordering into cell order, ``reorder_every`` and
+  ``frame_graphs`` (restored on the same kind of device, CPU or CUDA; both move the reordering points);
 - the State arrays in storage order (not id order, so the neighbour grid sees the same order and a resumed run
   is bitwise identical): ``positions`` (N, 3) float32 m, ``velocities`` (N, 3) float32 m/s, ``masses`` (N,)
   float32 kg, ``ids`` (N,) int32, ``densities`` (N,) float32 kg/m^3, ``pressures`` (N,) float32 Pa;
 - the Clock: ``time`` and ``end_time`` (1,) float64 s, ``dt`` and ``cfl_dt`` (1,) float32 s, ``substeps`` (1,) int32;
 - the solver's carried arrays (``solver.carried_arrays()``: WCSPH's clamp counter; DFSPH's also the warm-start
-  stiffness totals (N,) float32, the last time step and the iteration counters), stored as ``solver.<name>``;
+  stiffness totals (N,) float32, the last time step and the iteration counters; with a Verlet neighbour list
+  (``neighbour_skin`` > 0) its skin list (int32), reference positions (N, 3) float32 m and build counter), stored
+  as ``solver.<name>``;
 - the run-time ``Coefficients``: ``stiffness`` (1,) float32 (k in m^2/s^2 or B in Pa), ``kinematic_viscosity``
   (1,) float32 m^2/s, ``alpha`` (1,) float32, ``gravity`` (1, 3) float32 m/s^2 (they may have been changed after
   build);
@@ -47,7 +50,7 @@ from .errors import CheckpointError
 
 FORMAT_NAME = "warpsph-checkpoint"
 #: bumped whenever the file layout changes; a file of another version is refused with a clear error
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 _STATE_FIELDS = {  # name: (numpy dtype, trailing shape)
     "positions": (np.float32, (3,)), "velocities": (np.float32, (3,)), "masses": (np.float32, ()),
@@ -68,7 +71,7 @@ def scene_to_dict(scene) -> dict:
         "rest_density": scene.rest_density, "kinematic_viscosity": scene.kinematic_viscosity,
         "tank": box(scene.tank) if scene.tank is not None else None,
         "fluid_blocks": [{**box(b), "velocity": list(b.velocity)} for b in scene.fluid_blocks],
-        "obstacles": [box(b) for b in scene.obstacles],
+        "obstacles": [box(b) for b in scene.obstacles], "periodic": list(scene.periodic),
     }
 
 
@@ -77,7 +80,7 @@ def scene_from_dict(d: dict):
     from .scene import Scene
 
     scene = Scene(dim=d["dim"], spacing=d["spacing"], gravity=d["gravity"], rest_density=d["rest_density"],
-                  kinematic_viscosity=d["kinematic_viscosity"])
+                  kinematic_viscosity=d["kinematic_viscosity"], periodic=tuple(d["periodic"]))
     if d["tank"] is not None:
         scene.add_tank(d["tank"]["lower"], d["tank"]["upper"])
     for b in d["fluid_blocks"]:
@@ -109,7 +112,8 @@ def save(sim, path) -> pathlib.Path:
         "frame": int(sim.frame), "speed_limit": float(sim.speed_limit), "min_dt": float(sim.min_dt),
         "retry_diverged_frames": int(sim.retry_diverged_frames), "cfl_halvings": int(sim.cfl_halvings),
         "obstacle_penetrations": int(sim.obstacle_penetrations),
-        "substeps_since_reorder": int(sim._substeps_since_reorder),
+        "substeps_since_reorder": int(sim._substeps_since_reorder), "reorder_every": int(sim.reorder_every),
+        "frame_graphs": bool(sim.frame_graphs),
         "particle_count": sim.fluid_count, "boundary_count": m.boundary_count,
     }
     arrays = {"meta": np.array(json.dumps(meta))}
@@ -208,7 +212,8 @@ def load(path, device=None):
         getattr(sim.clock, name).assign(_checked(arrays, name, dtype, (1,), path))
     for name, array in sim.solver.carried_arrays().items():
         dtype = np.int32 if array.dtype == wp.int32 else np.float32
-        array.assign(_checked(arrays, f"solver.{name}", dtype, tuple(array.shape), path))
+        shape = tuple(array.shape) + ((3,) if array.dtype == wp.vec3 else ())
+        array.assign(_checked(arrays, f"solver.{name}", dtype, shape, path))
     for name in _COEFFICIENT_FIELDS:
         arr = getattr(m.coefficients, name)
         shape = (1, 3) if name == "gravity" else (1,)
@@ -219,8 +224,12 @@ def load(path, device=None):
     sim.min_dt = float(meta["min_dt"])
     sim.retry_diverged_frames = int(meta["retry_diverged_frames"])
     sim.cfl_halvings = int(meta["cfl_halvings"])
-    sim.obstacle_penetrations = int(meta.get("obstacle_penetrations", 0))  # absent in files from before it existed
+    sim.obstacle_penetrations = int(meta["obstacle_penetrations"])
     # the reordering phase: summation order changes float rounding, so a resumed run reorders when the original did
-    sim._substeps_since_reorder = int(meta.get("substeps_since_reorder", 0))
+    sim._substeps_since_reorder = int(meta["substeps_since_reorder"])
+    # both move the reordering points (graph replays reorder at batch ends), so they are part of the run
+    sim.reorder_every = int(meta["reorder_every"])
+    if (meta["device"] == "cpu") == (str(m.device) == "cpu"):  # another kind of device keeps its own default
+        sim.frame_graphs = bool(meta["frame_graphs"])
     wp.synchronize_device(m.device)
     return sim

@@ -349,6 +349,17 @@ class NeighbourList:
             self._filter = make_filter_kernel(cfg)
         self.device = device
 
+    def carried_arrays(self) -> dict:
+        """What a Verlet list carries from one step to the next (name -> wp.array): the skin list, the reference
+        positions (vec3, (N,), m) it was built at and the build counter; empty without a skin (that list is rebuilt
+        every step). Saved by checkpoints and restored by frame retries, so a resumed or retried run sums the
+        pairs in the order the uninterrupted one does."""
+        if self.skin <= 0.0:
+            return {}
+        return {"skin_entries": self.skin_entries, "skin_fluid_counts": self.skin_fluid_counts,
+                "skin_wall_counts": self.skin_wall_counts, "reference_positions": self.reference_positions,
+                "builds": self.builds}
+
     @property
     def nbytes(self) -> int:
         """Bytes held by the list's per-particle arrays (entries, counts, sorted positions; skin list and reference

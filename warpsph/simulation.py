@@ -185,13 +185,15 @@ class Simulation:
                               f"{attempt + 1} of {self.retry_diverged_frames}).", RuntimeWarning, stacklevel=2)
 
     def _snapshot(self) -> tuple:
-        """Copies of what a substep changes: the state, the clock arrays and the clamp counter."""
+        """Copies of what a substep changes: the state, the clock arrays, the solver's carried arrays (clamp
+        counter, warm starts, neighbour lists) and the host-side counters (reordering, obstacle penetrations)."""
         c = self.clock
         return (self.state.clone(), [wp.clone(a) for a in (c.time, c.end_time, c.dt, c.cfl_dt, c.substeps)],
-                {k: wp.clone(a) for k, a in self.solver.carried_arrays().items()}, self._substeps_since_reorder)
+                {k: wp.clone(a) for k, a in self.solver.carried_arrays().items()}, self._substeps_since_reorder,
+                self.obstacle_penetrations)
 
     def _restore(self, snapshot: tuple) -> None:
-        state, clock, carried, self._substeps_since_reorder = snapshot
+        state, clock, carried, self._substeps_since_reorder, self.obstacle_penetrations = snapshot
         self.state.assign(state)
         c = self.clock
         for dst, src in zip((c.time, c.end_time, c.dt, c.cfl_dt, c.substeps), clock):

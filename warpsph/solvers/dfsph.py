@@ -623,11 +623,16 @@ class DFSPHSolver:
         divergence_error: mean_i max(D rho_i/Dt, 0) after the last divergence solve, kg/m^3/s
     """
 
+    @property
+    def numerics(self):
+        """The model's current numerics (read at every step: a retry swaps in halved time-step factors)."""
+        return self.model.numerics
+
     def __init__(self, model: Model, particle_count: int):
         self.model = model
         device = model.device
         cfg = model.config
-        n = self.numerics = model.numerics
+        n = model.numerics
         if n.solver != "dfsph":
             raise ValueError(f"DFSPHSolver needs a model built with solver='dfsph'; got {n.solver!r}")
         self.particle_count = int(particle_count)
@@ -682,10 +687,14 @@ class DFSPHSolver:
     # ---- carried state -------------------------------------------------------------------------------------------
     def carried_arrays(self) -> dict:
         """The solver's arrays that carry over from one step to the next (saved by checkpoints, restored by frame
-        retries): the warm-start stiffness totals, the last time step and the counters; name -> wp.array."""
+        retries): the warm-start stiffness totals, the last time step, the counters and a Verlet neighbour list's
+        state (``neighbours.<name>``); name -> wp.array."""
         names = ["clamp_count", "density_totals", "divergence_totals", "_dt_previous"]
         names += [f"{k}_iterations{s}" for k in ("density", "divergence") for s in ("", "_total", "_most")]
-        return {name.lstrip("_"): getattr(self, name) for name in names}
+        carried = {name.lstrip("_"): getattr(self, name) for name in names}
+        if self.neighbours is not None:
+            carried.update({f"neighbours.{k}": a for k, a in self.neighbours.carried_arrays().items()})
+        return carried
 
     def per_particle_arrays(self) -> tuple:
         """Carried arrays indexed by particle slot (the warm starts), which a reordering of the State must permute

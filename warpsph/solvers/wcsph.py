@@ -748,8 +748,12 @@ class WCSPHSolver:
 
     def carried_arrays(self) -> dict:
         """The solver's arrays that carry over from one step to the next (saved by checkpoints, restored by frame
-        retries): name -> wp.array. Per-particle ones are listed by ``per_particle_arrays``."""
-        return {"clamp_count": self.clamp_count}
+        retries): the clamp counter and a Verlet neighbour list's state (``neighbours.<name>``); name -> wp.array.
+        Per-particle ones that a reordering permutes are listed by ``per_particle_arrays``."""
+        carried = {"clamp_count": self.clamp_count}
+        if self.scratch.neighbours is not None:
+            carried.update({f"neighbours.{k}": a for k, a in self.scratch.neighbours.carried_arrays().items()})
+        return carried
 
     def per_particle_arrays(self) -> tuple:
         """Carried arrays indexed by particle slot, which a reordering of the State must permute alike (none here)."""
