@@ -81,6 +81,9 @@ def test_frame_graph_flags(tmp_path, capsys, monkeypatch, args, expected):
     (["--out", "cache.txt"], ["out", ".usdc"]),
     (["--attributes", "density,colour"], ["--attributes", "colour"]),
     (["--set", "spacing"], ["--set", "name=value"]),
+    (["--set", "height_ratio=None"], ["make_scene(", "height_ratio=None", "--set"]),  # a TypeError in the scene
+    (["--duration", "1e308"], ["--duration", "fps", "frames"]),
+    (["--duration", "0.001"], ["--duration", "at least one frame"]),
 ])
 def test_bad_options_exit_2_with_message(tmp_path, capsys, monkeypatch, args, words):
     monkeypatch.chdir(tmp_path)

@@ -96,3 +96,48 @@ def test_summary_reports_the_time_simulated_in_whole_frames():
     assert summary["simulated_s"] == pytest.approx(2.0 / 30.0, rel=1e-5) == pytest.approx(sim.time, rel=1e-5)
     with pytest.raises(ValueError, match="duration must cover at least one frame"):
         sim.run(duration=0.01, fps=30, out=None, progress=False)
+    # half a frame rounds up, as the message says (Python's round() took 0.5 to 0 and 2.5 to 2)
+    assert sim.run(duration=0.25, fps=2, out=None, progress=False)["frames"] == 2
+    assert sim.run(duration=0.125, fps=20, out=None, progress=False)["frames"] == 4  # 2.5 frames -> 3
+    with pytest.raises(ValueError, match="duration \\* fps must be at most"):
+        sim.run(duration=1e308, fps=30, out=None, progress=False)
+
+
+@pytest.mark.parametrize("mode", ["single", "clips"])
+@pytest.mark.parametrize("bad", [{"duration": 0.001}, {"vtk_out": "frames.vtp"}, {"attributes": ("velocity",)},
+                                 {"usd_mode": "layers"}], ids=["short", "vtk-extension", "attribute", "usd-mode"])
+def test_rejected_run_leaves_an_existing_cache_intact(tmp_path, mode, bad):
+    """Every argument of run() is checked before a writer opens, since opening one replaces the cache of that
+    name; the error names the parameter."""
+    out = tmp_path / "keep.usdc"
+    small_dam_break("cpu").run(duration=0.06, fps=50, out=out, progress=False, usd_mode=mode)
+    assert len(read_frames(out)) == 4
+    args = {"duration": 0.06, "fps": 50, "vtk_out": None, "attributes": (), "usd_mode": mode, **bad}
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        small_dam_break("cpu").run(out=out, progress=False, **args)
+    assert len(read_frames(out)) == 4
+
+
+def test_run_attributes_take_a_single_name():
+    """attributes="density" is one name (it was split into letters); each name is checked against the three
+    that run() can write."""
+    from warpsph.simulation import check_frame_attributes
+
+    assert check_frame_attributes("density") == ("density",)
+    assert check_frame_attributes(["speed", "pressure"]) == ("speed", "pressure")
+    for bad in (("Density",), ("speed", "speed"), 3):
+        with pytest.raises(ValueError, match="attributes"):
+            check_frame_attributes(bad)
+
+
+def test_clip_caches_of_one_stem_do_not_share_frames(tmp_path):
+    """x.usdc and x.usda would both keep their clips in x_frames/: the second is refused while the first exists."""
+    sim = small_dam_break("cpu")
+    sim.run(duration=0.04, fps=50, out=tmp_path / "x.usdc", progress=False, usd_mode="clips")
+    with pytest.raises(ValueError, match="out: the frames folder .* holds the frames of 'x.usdc'"):
+        sim.run(duration=0.04, fps=50, out=tmp_path / "x.usda", progress=False, usd_mode="clips")
+    assert len(read_frames(tmp_path / "x.usdc")) == 3
+    sim.run(duration=0.04, fps=50, out=tmp_path / "x.usdc", progress=False, usd_mode="clips")  # its own: rewritten
+    (tmp_path / "x.usdc").unlink()
+    sim.run(duration=0.02, fps=50, out=tmp_path / "x.usda", progress=False, usd_mode="clips")  # owner gone: taken
+    assert len(read_frames(tmp_path / "x.usda")) == 2

@@ -168,7 +168,8 @@ def test_round_trip(tmp_path, mode, ext, asynchronous):
         assert clips.GetClipManifestAssetPath().path
         assert sorted(os.listdir(tmp_path / "cache_frames")) == [
             "frame_000000.usdc", "frame_000001.usdc", "frame_000002.usdc",
-            "frame_000003.usdc", "manifest.usda"]
+            "frame_000003.usdc", "manifest.usda", "owner.txt"]
+        assert (tmp_path / "cache_frames" / "owner.txt").read_text().strip() == path.name
     else:
         assert sorted(os.listdir(tmp_path)) == [f"cache{ext}"]
     no_tmp_files(tmp_path)

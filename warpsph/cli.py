@@ -128,7 +128,7 @@ def make_scene_from(module, params: dict, scene_path: str):
         raise CliError(f"--set: {e}") from None
     try:
         scene = module.make_scene(**params)
-    except ValueError as e:
+    except (TypeError, ValueError) as e:  # TypeError: a value of the wrong kind, e.g. --set spacing=None
         call = ", ".join(f"{k}={v!r}" for k, v in params.items())
         raise CliError(f"make_scene({call}): {e}" + (" (check --set)" if params else "")) from None
     if not isinstance(scene, ws.Scene):
@@ -216,6 +216,12 @@ def cmd_run(args) -> int:
 
     if out is not None:
         out = _usd.check_output_path(out)  # before any simulation: extension, folder exists and is writable
+    from .simulation import frame_count
+
+    try:
+        frame_count(duration, fps)  # before the scene is built
+    except ValueError as e:
+        raise CliError(f"--duration/--fps: {e}") from None
 
     device = check_device(wp, args.device)
     check_numerics_names(numerics)

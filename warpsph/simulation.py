@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from . import guard as _guard
-from ._checks import check_positive
+from ._checks import check_choice, check_positive
 from .errors import SimulationDiverged
 from .model import Model
 from .reorder import reorder_floats, reorder_state
@@ -24,6 +24,39 @@ from .timestep import Clock
 
 #: substeps launched between two host reads of the device clock (the last ones are no-ops once end_time is hit)
 MAX_SUBSTEPS_PER_SYNC = 32
+#: per-particle attributes that ``Simulation.run`` can write with each frame
+FRAME_ATTRIBUTES = ("density", "pressure", "speed")
+USD_MODES = ("auto", "single", "clips")  # UsdCacheWriter's modes
+#: most frames one ``run`` writes (duration * fps), a bound against a typo in duration or fps
+MAX_FRAMES = 10**7
+
+
+def frame_count(duration: float, fps: float) -> int:
+    """Frames after frame 0 for ``duration`` s at ``fps`` (duration * fps rounded half up); a ValueError if that is
+    below one or above ``MAX_FRAMES``."""
+    frames = duration * fps
+    if not frames <= MAX_FRAMES:
+        raise ValueError(f"duration * fps must be at most {MAX_FRAMES:.0e} frames; got duration = {duration:g} s at "
+                         f"fps = {fps:g}")
+    n = math.floor(frames + 0.5)
+    if n < 1:
+        raise ValueError(f"duration must cover at least one frame at fps = {fps:g} (duration >= {0.5 / fps:.4g} s, "
+                         f"half a frame, rounds up to one); got {duration:g} s")
+    return n
+
+
+def check_frame_attributes(attributes) -> tuple:
+    """``run``'s ``attributes``: a name or a sequence of names from ``FRAME_ATTRIBUTES``, each at most once."""
+    names = (attributes,) if isinstance(attributes, str) else attributes
+    try:
+        names = tuple(names)
+    except TypeError:
+        raise ValueError(f"attributes must be a sequence of names from {FRAME_ATTRIBUTES}; got {attributes!r}") from None
+    unknown = [a for a in names if a not in FRAME_ATTRIBUTES]
+    if unknown or len(set(names)) != len(names):
+        raise ValueError(f"attributes must name each of {', '.join(map(repr, FRAME_ATTRIBUTES))} at most once; got "
+                         f"{attributes!r}")
+    return names
 
 #: the solver class for each ``Numerics.solver``
 SOLVER_CLASSES = {"wcsph": WCSPHSolver, "dfsph": DFSPHSolver}
@@ -417,26 +450,30 @@ class Simulation:
         """
         duration = check_positive("duration", duration, "s")
         fps = check_positive("fps", fps, "1/s")
+        n_frames = frame_count(duration, fps)
+        attributes = check_frame_attributes(attributes)
+        check_choice("usd_mode", usd_mode, USD_MODES)
         from . import usd as _usd
 
-        writer = None
-        if out is not None:
-            path = _usd.check_output_path(out)
-            writer = _usd.UsdCacheWriter(
-                path, fps=fps, particle_radius=0.5 * self.model.spacing, up_axis=self._up_axis(),
-                colliders=self._colliders(_usd), attributes=tuple(attributes), mode=usd_mode,
-                expected_frames=int(round(duration * fps)) + 1, expected_particles=self.fluid_count,
-                dim=self.model.dim)
-        writers = [writer] if writer is not None else []
+        # every argument is checked before a writer opens: opening one replaces an existing cache of that name
+        path = _usd.check_output_path(out) if out is not None else None
         if vtk_out is not None:
             from . import vtk as _vtk
 
-            writers.append(_vtk.VtkSeriesWriter(_vtk.check_pvd_path(vtk_out), fps=fps, attributes=tuple(attributes),
-                                                dim=self.model.dim))
-        n_frames = int(round(duration * fps))
-        if n_frames < 1:
-            raise ValueError(f"duration must cover at least one frame at fps = {fps:g} (duration >= {0.5 / fps:.4g} s, "
-                             f"half a frame, rounds up to one); got {duration:g} s")
+            vtk_path = _vtk.check_pvd_path(vtk_out, "vtk_out")
+        writers = []
+        try:
+            if path is not None:
+                writers.append(_usd.UsdCacheWriter(
+                    path, fps=fps, particle_radius=0.5 * self.model.spacing, up_axis=self._up_axis(),
+                    colliders=self._colliders(_usd), attributes=attributes, mode=usd_mode,
+                    expected_frames=n_frames + 1, expected_particles=self.fluid_count, dim=self.model.dim))
+            if vtk_out is not None:
+                writers.append(_vtk.VtkSeriesWriter(vtk_path, fps=fps, attributes=attributes, dim=self.model.dim))
+        except BaseException:
+            for w in writers:
+                w.close()
+            raise
         start_time = self.time
         wall0 = _time.perf_counter()
         steps0 = self.substeps

@@ -20,7 +20,9 @@ Two layouts:
     and a small top-level stage at ``path`` that stitches them together with USD Value
     Clips (``Usd.ClipsAPI``: ``clipAssetPaths``, ``clipActive``, ``clipTimes``,
     ``clipPrimPath`` and an explicit manifest ``<stem>_frames/manifest.usda``).  Memory use
-    and per-frame cost stay flat however long the run.
+    and per-frame cost stay flat however long the run.  ``<stem>_frames/owner.txt`` names
+    the top-level file; x.usd, x.usda and x.usdc share the folder name, so a clip cache
+    whose folder belongs to another of them that still exists is refused.
 ``auto`` (default)
     ``clips`` when ``expected_frames * expected_particles`` exceeds
     :data:`AUTO_CLIPS_THRESHOLD` (2e7 particle-frames, i.e. ~0.5 GB of positions,
@@ -370,6 +372,23 @@ class _SingleBackend:
         pass
 
 
+FRAMES_OWNER = "owner.txt"  # in a clips folder: the name of the top-level file whose frames it holds
+
+
+def claim_frames_dir(frames_dir: pathlib.Path, top: pathlib.Path) -> None:
+    """Creates ``frames_dir`` for the clips of ``top`` (x.usdc -> x_frames/), or takes it over from an earlier run
+    of the same file. x.usd, x.usda and x.usdc share the folder name, so one whose owner is another such file that
+    still exists is refused (ValueError naming ``out``) instead of overwriting that cache's frames."""
+    marker = frames_dir / FRAMES_OWNER
+    if marker.is_file():
+        owner = marker.read_text(encoding="utf-8").strip()
+        if owner and owner != top.name and (top.parent / owner).exists():
+            raise ValueError(f"out: the frames folder {str(frames_dir)!r} holds the frames of {owner!r}; writing "
+                             f"{top.name!r} would overwrite them. Choose another file name (or delete {owner!r})")
+    frames_dir.mkdir(exist_ok=True)
+    marker.write_text(top.name + "\n", encoding="utf-8")
+
+
 class _ClipsBackend:
     def __init__(self, path: pathlib.Path, base_layer, attributes, radius, start_frame,
                  up_axis, fps):
@@ -385,7 +404,7 @@ class _ClipsBackend:
         self.frames_written = 0
         self.dir_name = f"{path.stem}_frames"
         self.frames_dir = path.parent / self.dir_name
-        self.frames_dir.mkdir(exist_ok=True)
+        claim_frames_dir(self.frames_dir, path)
         # stale frames of an earlier run with the same output name would never be
         # referenced again; remove them so the folder matches the cache
         for old in self.frames_dir.glob("frame_*.usdc"):

@@ -27,9 +27,9 @@ from .usd import _QUEUE_FRAMES, _FrameWriter, _Worker, _check_path, _shutdown_wo
 __all__ = ["VtkSeriesWriter", "check_pvd_path", "read_vtp"]
 
 
-def check_pvd_path(path) -> pathlib.Path:
-    """Like :func:`warpsph.usd.check_output_path`, for a ``.pvd`` file (parameter ``out``)."""
-    return _check_path(path, (".pvd",), "out", "ParaView collection")
+def check_pvd_path(path, param: str = "out") -> pathlib.Path:
+    """Like :func:`warpsph.usd.check_output_path`, for a ``.pvd`` file; errors name ``param``."""
+    return _check_path(path, (".pvd",), param, "ParaView collection")
 
 
 _VTK_TYPES = {np.dtype("<f4"): "Float32", np.dtype("<f8"): "Float64",
