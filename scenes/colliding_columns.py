@@ -9,6 +9,8 @@ def make_scene(dim: int = 2, width: float = 0.3, column_width: float = 0.04, col
     column_width, column_height: each column's size in m; speed: each column's initial speed towards the other in
     m/s (the closing speed is twice that); spacing in m. The columns stand on the floor, a quarter of the tank from
     either wall."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3; got {dim!r}")
     dim = int(dim)
     width, cw, ch, speed = float(width), float(column_width), float(column_height), float(speed)
     left = (0.25 * width - 0.5 * cw, 0.25 * width + 0.5 * cw)

@@ -13,6 +13,8 @@ def make_scene(dim: int = 3, a: float = 0.1, height_ratio: float = 2.0, spacing:
     """dim: 2 or 3; a: column width in m; height_ratio: column height over width (n^2); spacing: particle spacing in
     m (default a/10 in 3D, a/25 in 2D: finishes on a 2-core CPU in under two minutes); depth: tank and column extent
     along z in 3D (default a/2)."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3; got {dim!r}")
     dim = int(dim)
     a = float(a)
     height = float(height_ratio) * a

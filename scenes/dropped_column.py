@@ -15,6 +15,8 @@ def make_scene(dim: int = 2, width: float = 0.2, pool_depth: float = 0.03, colum
     """dim: 2 or 3; width: tank width (and depth in 3D) in m; pool_depth: water depth in m; column: side of the
     falling square (cube in 3D) in m; drop: gap between the pool surface and the column's bottom in m; spacing in m.
     The column starts at rest above the tank's centre; the tank is tall enough to hold it."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3; got {dim!r}")
     dim = int(dim)
     width, pool_depth, column, drop = float(width), float(pool_depth), float(column), float(drop)
     bottom = pool_depth + drop

@@ -6,6 +6,8 @@ import warpsph as ws
 def make_scene(dim: int = 2, width: float = 0.2, height: float = 0.1, spacing: float | None = None) -> ws.Scene:
     """dim: 2 or 3; width: tank width (and depth in 3D) in m; height: water depth H in m; spacing in m
     (default H/20 in 2D, H/10 in 3D). The tank is twice as high as the water."""
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3; got {dim!r}")
     dim = int(dim)
     width, height = float(width), float(height)
     if spacing is None:

@@ -189,3 +189,10 @@ def test_run_bad_output_extension(device, tmp_path):
     assert sim.substeps == 0, "run must reject the output path before taking any substep"
     assert sim.time == 0.0
     assert not target.exists()
+
+
+def test_advance_to_needs_a_finite_end_time():
+    sim = tank_scene().build(device="cpu")
+    for bad in (float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="end_time must be a finite time"):
+            sim.advance_to(bad)

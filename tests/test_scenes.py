@@ -22,6 +22,17 @@ def test_scene_builds_and_steps(path):
     assert np.all(np.isfinite(sim.positions())) and sim.clamped_count == 0
 
 
+DIM_SCENES = [p for p in SCENES if "dim" in load_scene_module(p).make_scene.__code__.co_varnames]
+
+
+@pytest.mark.parametrize("path", DIM_SCENES, ids=[p.stem for p in DIM_SCENES])
+def test_scene_refuses_a_dimension_other_than_2_or_3(path):
+    """`--set dim=4` ran the 3D scene and dim=2.5 the 2D one."""
+    for bad in (4, 2.5, 1):
+        with pytest.raises(ValueError, match="dim must be 2 or 3"):
+            load_scene_module(path).make_scene(dim=bad)
+
+
 def test_particles_inside_an_obstacle_are_counted(tmp_path):
     """The divergence guard counts fluid particles that crossed an obstacle's surface (Simulation.
     obstacle_penetrations: the most at one check); the count survives a checkpoint."""

@@ -199,6 +199,8 @@ class Simulation:
     def advance_to(self, end_time: float) -> None:
         """Advances to the absolute time ``end_time`` (s), hit exactly. With ``retry_diverged_frames`` > 0 a
         divergence restores the state of the call's start and retries with halved time-step factors."""
+        if not math.isfinite(end_time):
+            raise ValueError(f"end_time must be a finite time in s; got {end_time!r}")
         if self.retry_diverged_frames == 0:
             self._advance_to(end_time)
             return
