@@ -141,3 +141,30 @@ def test_clip_caches_of_one_stem_do_not_share_frames(tmp_path):
     (tmp_path / "x.usdc").unlink()
     sim.run(duration=0.02, fps=50, out=tmp_path / "x.usda", progress=False, usd_mode="clips")  # owner gone: taken
     assert len(read_frames(tmp_path / "x.usda")) == 2
+
+
+@pytest.mark.parametrize("gravity, periodic, open_faces", [
+    ((0.0, -9.81), (), {"+y"}), ((0.0, 9.81), (), {"-y"}), ((0.0, -9.81), ("x",), {"+y", "-x", "+x"})],
+    ids=["down", "up", "periodic-x"])
+def test_tank_collider_is_open_against_gravity_and_on_periodic_axes(tmp_path, gravity, periodic, open_faces):
+    """The tank drawn in the cache leaves out the face against gravity (it was always +up, so a scene with gravity
+    along +y was drawn open at the bottom) and the faces of periodic axes, which have no walls."""
+    from pxr import Usd, UsdGeom
+
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=gravity, periodic=periodic)
+    scene.add_tank((0.0, 0.0), (0.1, 0.1))
+    scene.add_fluid_block((0.0, 0.0) if gravity[1] < 0 else (0.0, 0.05), (0.1, 0.05) if gravity[1] < 0 else (0.1, 0.1))
+    out = tmp_path / "tank.usda"
+    scene.build(device="cpu").run(duration=0.02, fps=50, out=out, progress=False)
+    stage = Usd.Stage.Open(str(out))  # kept: the prim is valid only while its stage lives
+    tank = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Colliders/Tank"))
+    pts = np.array(tank.GetPointsAttr().Get())
+    quads = np.array(tank.GetFaceVertexIndicesAttr().Get()).reshape(-1, 4)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    drawn = set()
+    for q in quads:
+        for axis, name in enumerate("xyz"):
+            for sign, bound in (("-", lo), ("+", hi)):
+                if np.allclose(pts[q, axis], bound[axis]):
+                    drawn.add(sign + name)
+    assert drawn == {"-x", "+x", "-y", "+y", "-z", "+z"} - open_faces

@@ -567,7 +567,14 @@ class Simulation:
             return tuple(float(c) for c in as_vec3(v))
         out = []
         if sc.tank is not None:
-            out.append(usd_module.ColliderBox("Tank", pad(sc.tank.lower), pad(sc.tank.upper), kind="tank"))
+            # open against gravity (the largest component's axis; +y without gravity) and on periodic axes
+            g = np.asarray(as_vec3(sc.gravity), float)
+            up = int(np.argmax(np.abs(g))) if np.any(g) else 1
+            names = "xyz"
+            open_faces = {("-" if g[up] > 0 else "+") + names[up]}
+            open_faces |= {sign + names[a] for a in sc.periodic for sign in "-+"}
+            out.append(usd_module.ColliderBox("Tank", pad(sc.tank.lower), pad(sc.tank.upper), kind="tank",
+                                              open_faces=tuple(sorted(open_faces))))
         for k, ob in enumerate(sc.obstacles):
             out.append(usd_module.ColliderBox(f"Obstacle_{k}", pad(ob.lower), pad(ob.upper), kind="box"))
         return tuple(out)

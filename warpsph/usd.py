@@ -166,17 +166,22 @@ class ColliderBox:
 
     ``kind="box"``: a solid obstacle (closed, opaque grey mesh, outward normals).
     ``kind="tank"``: the container, drawn as a semi-transparent, double-sided mesh of its
-    inner walls, open at the top (the +up_axis face is left out).
+    inner walls, open at the top (the +up_axis face is left out) or, with ``open_faces``
+    (keys "-x", "+x", "-y", "+y", "-z", "+z"), without exactly those faces (the face
+    against gravity and the faces of periodic axes, which have no walls).
     """
 
     name: str
     lower: tuple[float, float, float]
     upper: tuple[float, float, float]
     kind: str = "box"
+    open_faces: tuple[str, ...] | None = None
 
     def __post_init__(self):
         if self.kind not in ("box", "tank"):
             raise ValueError(f"ColliderBox.kind must be 'box' or 'tank', got {self.kind!r}")
+        if self.open_faces is not None and not set(self.open_faces) <= set(_BOX_FACES):
+            raise ValueError(f"ColliderBox.open_faces must be keys of {sorted(_BOX_FACES)}, got {self.open_faces!r}")
         if len(self.lower) != 3 or len(self.upper) != 3:
             raise ValueError("ColliderBox.lower and .upper must be 3-tuples (metres)")
         if any(u < l for l, u in zip(self.lower, self.upper)):
@@ -207,9 +212,9 @@ def _author_collider(stage, parent_path, box: ColliderBox, up_axis: str, dim: in
     pts = [(hi[0] if i & 1 else lo[0], hi[1] if i & 2 else lo[1], hi[2] if i & 4 else lo[2])
            for i in range(8)]
     if box.kind == "tank":
-        skip = "+" + up_axis.lower()
+        skip = {"+" + up_axis.lower()} if box.open_faces is None else set(box.open_faces)
         # inner walls: faces seen from inside, i.e. reversed winding (normals point inward)
-        faces = [tuple(reversed(f)) for k, f in _BOX_FACES.items() if k != skip]
+        faces = [tuple(reversed(f)) for k, f in _BOX_FACES.items() if k not in skip]
         color, opacity = (0.55, 0.75, 0.9), 0.25
     else:
         faces = list(_BOX_FACES.values())
