@@ -168,3 +168,12 @@ def test_tank_collider_is_open_against_gravity_and_on_periodic_axes(tmp_path, gr
                 if np.allclose(pts[q, axis], bound[axis]):
                     drawn.add(sign + name)
     assert drawn == {"-x", "+x", "-y", "+y", "-z", "+z"} - open_faces
+
+
+def test_time_step_collapse_in_a_frames_last_batch_stops_that_frame():
+    """The collapsed-step check also runs after the last batch of a frame (it ran only before each batch, so a
+    frame of a single batch never saw it). The limit is raised above the actual step to make any step a collapse."""
+    sim = small_dam_break("cpu")
+    sim.min_dt = 1.0  # s: every CFL step is below it
+    with pytest.raises(ws.SimulationDiverged, match="time step"):
+        sim.advance_to(1e-4)  # a few substeps: one batch

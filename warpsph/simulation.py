@@ -252,14 +252,14 @@ class Simulation:
         graphs = self.frame_graphs
         with wp.ScopedDevice(self.model.device):
             while True:
-                now = self.time
-                if now >= end_time:
-                    return
-                dt = self.last_dt
+                now, dt = self.time, self.last_dt
+                # checked before the end test too, so a step that collapsed in a frame's last batch stops that frame
                 if not (math.isfinite(now) and math.isfinite(dt)) or 0.0 < dt < self.min_dt:
                     raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time "
                                              f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
                                              f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
+                if now >= end_time:
+                    return
                 batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
                 if graphs and batch > 1:
                     graphs = self._graphed_substeps(batch, end_time)
