@@ -57,9 +57,10 @@ def test_resumed_run_is_bitwise_identical(device, tmp_path, numerics):
     first = small_dam_break(device, obstacle=True, **numerics)
     run_frames(first, 1, k)
     path = first.save(tmp_path / "dam.npz")
+    stats = first.solver_iterations()  # DFSPH: iteration counters and last residuals
     del first
     resumed = ws.Simulation.load(path, device=device)
-    assert resumed.frame == k and resumed.time == k / FPS
+    assert resumed.frame == k and resumed.time == k / FPS and resumed.solver_iterations() == stats
     run_frames(resumed, k + 1, n_frames)
     assert straight.time == n_frames / FPS
     assert_same_run(straight, resumed)

@@ -15,7 +15,7 @@ A checkpoint is one NumPy ``.npz`` file, read with ``allow_pickle=False`` (nothi
   float32 kg, ``ids`` (N,) int32, ``densities`` (N,) float32 kg/m^3, ``pressures`` (N,) float32 Pa;
 - the Clock: ``time`` and ``end_time`` (1,) float64 s, ``dt`` and ``cfl_dt`` (1,) float32 s, ``substeps`` (1,) int32;
 - the solver's carried arrays (``solver.carried_arrays()``: WCSPH's clamp counter; DFSPH's also the warm-start
-  stiffness totals (N,) float32, the last time step and the iteration counters; with a Verlet neighbour list
+  stiffness totals (N,) float32, the last time step, the iteration counters and residuals; with a Verlet neighbour list
   (``neighbour_skin`` > 0) its skin list (int32), reference positions (N, 3) float32 m and build counter), stored
   as ``solver.<name>``;
 - the run-time ``Coefficients``: ``stiffness`` (1,) float32 (k in m^2/s^2 or B in Pa), ``kinematic_viscosity``

@@ -687,9 +687,10 @@ class DFSPHSolver:
     # ---- carried state -------------------------------------------------------------------------------------------
     def carried_arrays(self) -> dict:
         """The solver's arrays that carry over from one step to the next (saved by checkpoints, restored by frame
-        retries): the warm-start stiffness totals, the last time step, the counters and a Verlet neighbour list's
-        state (``neighbours.<name>``); name -> wp.array."""
-        names = ["clamp_count", "density_totals", "divergence_totals", "_dt_previous"]
+        retries): the warm-start stiffness totals, the last time step, the counters and residuals, and a Verlet
+        list's state (``neighbours.<name>``); name -> wp.array."""
+        names = ["clamp_count", "density_totals", "divergence_totals", "_dt_previous", "density_error",
+                 "divergence_error"]
         names += [f"{k}_iterations{s}" for k in ("density", "divergence") for s in ("", "_total", "_most")]
         carried = {name.lstrip("_"): getattr(self, name) for name in names}
         if self.neighbours is not None:
