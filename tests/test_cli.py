@@ -96,6 +96,20 @@ def test_bad_options_exit_2_with_message(tmp_path, capsys, monkeypatch, args, wo
     assert list(tmp_path.iterdir()) == []  # validated before anything is written
 
 
+def test_failed_write_is_an_error_message(tmp_path, capsys, monkeypatch):
+    """An OSError while writing (disk full, folder removed) ends the run with exit status 1 and a one-line error,
+    not a traceback."""
+    from warpsph.simulation import Simulation
+
+    def full_disk(self, writers, frame, attributes):
+        raise OSError(28, "No space left on device", str(tmp_path / "c.usdc"))
+
+    monkeypatch.setattr(Simulation, "_write_frame", full_disk)
+    rc, out, err = run_cli(capsys, "--out", str(tmp_path / "c.usdc"), "--quiet")
+    assert rc == 1 and "Traceback" not in err
+    assert "warpsph: error: No space left on device: " in err and "c.usdc" in err
+
+
 def test_bad_scene_files(tmp_path, capsys):
     assert cli.main(["run", str(tmp_path / "missing.py")]) == 2
     assert "does not exist" in capsys.readouterr().err

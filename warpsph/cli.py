@@ -466,6 +466,10 @@ def main(argv=None) -> int:
         if isinstance(e, SimulationDiverged):
             print(f"{PROG}: error: {e}", file=sys.stderr)
             return 1
+        if isinstance(e, OSError):  # a write that failed: disk full, folder removed, permissions
+            where = f": {e.filename}" if e.filename else ""
+            print(f"{PROG}: error: {e.strerror or e}{where}", file=sys.stderr)
+            return 1
         raise
 
 
