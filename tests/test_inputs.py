@@ -145,6 +145,44 @@ def test_build_non_positive_number(device, name):
         tank_scene().build(device=device, **{name: 0.0})
 
 
+@pytest.mark.parametrize("name, value", [
+    ("cfl", True), ("alpha", True), ("density_diffusion", True), ("neighbour_skin", True), ("alpha", "0.1"),
+    ("c0", "5"), ("stiffness", "1e5"), ("max_dt", "0.01"), ("viscous_factor", "0.1"),
+    ("gradient_correction", None), ("clamp_negative_pressure", "no"), ("divergence_solve", "False"),
+    ("warm_start", None), ("cfl", 1e-46), ("max_dt", 1e-46)])
+def test_build_numerics_of_the_wrong_kind(name, value):
+    """A bool is not a number, a string is not a number, None or a string is not a bool, and a factor that makes the
+    float32 time step underflow is refused: each a ValueError naming the parameter (they were accepted silently,
+    e.g. clamp_negative_pressure="no" switched clamping on, or failed later with a TypeError or a Warp error)."""
+    with pytest.raises(ValueError, match=name):
+        tank_scene().build(device="cpu", **{name: value})
+
+
+def test_scene_numbers_are_not_bools():
+    for kw in ({"spacing": True}, {"rest_density": True}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            ws.Scene(dim=2, **kw)
+
+
+def test_support_ratio_too_small_for_gradient_correction():
+    """h = dx leaves no lattice neighbour inside h, so the gradient correction (a division by the lattice moment)
+    is undefined; it is refused unless the correction is off (Warp's example_sph runs that way)."""
+    for ratio in (1.0, 1.01, 1.3):
+        with pytest.raises(ValueError, match="support_ratio .* too small for gradient_correction"):
+            tank_scene().build(device="cpu", support_ratio=ratio)
+    tank_scene().build(device="cpu", support_ratio=1.0, gradient_correction=False)
+    tank_scene().build(device="cpu", support_ratio=1.5)
+
+
+def test_a_time_step_that_falls_to_zero_stops_the_run(monkeypatch):
+    """After a substep, a CFL step of 0 is a collapse (the check took only 0 < dt < min_dt, so a step that underflowed
+    to 0 let advance() loop for ever)."""
+    sim = tank_scene().build(device="cpu")
+    monkeypatch.setattr(type(sim), "last_dt", property(lambda self: 0.0))
+    with pytest.raises(ws.SimulationDiverged, match="time step became 0"):
+        sim.advance_to(1e-3)
+
+
 @pytest.mark.parametrize("bad", ["cuda:7", "tpu", "gpu0"])
 def test_build_unknown_device(device, bad):
     with pytest.raises(ValueError, match="device"):

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
+
+import numpy as np
 
 
 def check_choice(name: str, value, allowed: Sequence) -> None:
@@ -11,21 +14,24 @@ def check_choice(name: str, value, allowed: Sequence) -> None:
         raise ValueError(f"{name} must be one of {', '.join(repr(a) for a in allowed)}; got {value!r}")
 
 
+def is_number(value) -> bool:
+    """A real number given as a number: int or float (NumPy's too), not a bool and not a string."""
+    return isinstance(value, (numbers.Real, np.floating, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def check_positive(name: str, value, unit: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number{' in ' + unit if unit else ''}; got {value!r}") from None
+    if not is_number(value):
+        raise ValueError(f"{name} must be a positive number{' in ' + unit if unit else ''}; got {value!r}")
+    v = float(value)
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be a positive finite number{' in ' + unit if unit else ''} (> 0); got {value!r}")
     return v
 
 
 def check_non_negative(name: str, value, unit: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number >= 0{' in ' + unit if unit else ''}; got {value!r}") from None
+    if not is_number(value):
+        raise ValueError(f"{name} must be a number >= 0{' in ' + unit if unit else ''}; got {value!r}")
+    v = float(value)
     if not math.isfinite(v) or v < 0.0:
         raise ValueError(f"{name} must be a finite number >= 0{' in ' + unit if unit else ''}; got {value!r}")
     return v
@@ -41,9 +47,17 @@ def check_positive_int(name: str, value, minimum: int = 1) -> int:
     return v
 
 
+def check_bool(name: str, value) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False; got {value!r}")
+    return bool(value)
+
+
 def check_vector(name: str, value, dim: int, unit: str = "") -> tuple[float, ...]:
     """A tuple of exactly ``dim`` finite floats."""
     try:
+        if isinstance(value, str) or not all(is_number(v) for v in value):
+            raise TypeError
         items = tuple(float(v) for v in value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a tuple of {dim} numbers{' in ' + unit if unit else ''}; got {value!r}") from None

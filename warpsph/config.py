@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ._checks import check_choice, check_non_negative, check_positive, check_positive_int
+from ._checks import check_bool, check_choice, check_non_negative, check_positive, check_positive_int
 
 SOLVERS = ("wcsph", "dfsph")
 KERNELS = ("wendland_c2", "cubic", "mueller2003")
@@ -35,6 +35,9 @@ DEFAULT_DENSITY_DIFFUSION = 0.1
 
 #: default support radius over particle spacing, h/dx, per dimension (chosen from the validation cases; README)
 DEFAULT_SUPPORT_RATIO = {2: 2.0, 3: 2.0}
+#: smallest cfl, force_factor, viscous_factor (dimensionless) and max_dt (s) accepted: below it a float32 time step
+#: could underflow to 0 and a run would never advance
+MIN_TIME_STEP_FACTOR = 1.0e-9
 
 
 @dataclass(frozen=True)
@@ -248,10 +251,12 @@ class Numerics:
         if not 1.0 <= ratio <= 6.0:
             raise ValueError(f"support_ratio (h/dx) must lie in [1, 6]; got {ratio}")
         if self.c0 is not None:
-            check_positive("c0", self.c0, "m/s")
+            resolved["c0"] = check_positive("c0", self.c0, "m/s")
         if self.stiffness is not None:
-            check_positive("stiffness", self.stiffness)
-        check_non_negative("alpha", self.alpha)
+            resolved["stiffness"] = check_positive("stiffness", self.stiffness)
+        resolved["alpha"] = check_non_negative("alpha", self.alpha)
+        for name in ("gradient_correction", "clamp_negative_pressure", "divergence_solve", "warm_start"):
+            resolved[name] = check_bool(name, getattr(self, name))
         if self.density_diffusion is None:
             resolved["density_diffusion"] = DEFAULT_DENSITY_DIFFUSION if resolved["density"] == "continuity" else 0.0
         else:
@@ -266,8 +271,10 @@ class Numerics:
         if self.neighbour_list is not None and not isinstance(self.neighbour_list, bool):
             raise ValueError(f"neighbour_list must be True, False or None (by device); got {self.neighbour_list!r}")
         if self.neighbour_capacity is not None:
-            check_positive_int("neighbour_capacity", self.neighbour_capacity, minimum=1)
-        skin = check_non_negative("neighbour_skin", self.neighbour_skin, "(fraction of h)")
+            resolved["neighbour_capacity"] = check_positive_int("neighbour_capacity", self.neighbour_capacity,
+                                                                minimum=1)
+        skin = resolved["neighbour_skin"] = check_non_negative("neighbour_skin", self.neighbour_skin,
+                                                               "(fraction of h)")
         if skin > 1.0:
             raise ValueError(f"neighbour_skin (fraction of h) must lie in [0, 1], e.g. 0.2; got {skin}")
         if skin > 0.0 and self.neighbour_list is False:
@@ -275,16 +282,20 @@ class Numerics:
         resolved["cfl"] = check_positive("cfl", resolved["cfl"])
         resolved["force_factor"] = check_positive("force_factor", resolved["force_factor"])
         for name in ("viscous_factor", "max_dt"):
-            check_positive(name, getattr(self, name))
+            resolved[name] = check_positive(name, getattr(self, name))
+        for name in ("cfl", "force_factor", "viscous_factor", "max_dt"):  # dt comes out of these in float32
+            if resolved[name] < MIN_TIME_STEP_FACTOR:
+                raise ValueError(f"{name} must be at least {MIN_TIME_STEP_FACTOR:g} (a smaller one makes the float32 "
+                                 f"time step underflow); got {resolved[name]!r}")
         for name in ("density_tolerance", "divergence_tolerance"):
-            value = check_positive(name, getattr(self, name), "(fraction of rho0)")
+            value = resolved[name] = check_positive(name, getattr(self, name), "(fraction of rho0)")
             if value >= 1.0:
                 raise ValueError(f"{name} is a fraction of rho0 and must lie in (0, 1), e.g. 5e-4 for 0.05 %; "
                                  f"got {value}")
         for lo_name, hi_name, lo_floor in (("min_iterations", "max_iterations", 0),
                                            ("divergence_min_iterations", "divergence_max_iterations", 0)):
-            lo = check_positive_int(lo_name, getattr(self, lo_name), minimum=lo_floor)
-            hi = check_positive_int(hi_name, getattr(self, hi_name), minimum=1)
+            lo = resolved[lo_name] = check_positive_int(lo_name, getattr(self, lo_name), minimum=lo_floor)
+            hi = resolved[hi_name] = check_positive_int(hi_name, getattr(self, hi_name), minimum=1)
             if lo > hi:
                 raise ValueError(f"{lo_name} must not exceed {hi_name}; got {lo_name}={lo}, {hi_name}={hi}")
         return Numerics(**{**self.__dict__, **resolved, "support_ratio": ratio})

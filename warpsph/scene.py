@@ -20,6 +20,10 @@ from .model import Coefficients, Model
 from .periodic import AXIS_NAMES, parse_periodic
 from .state import State
 
+#: smallest lattice gradient moment (kernels.lattice_gradient_moment) gradient_correction accepts: below it the
+#: correction would more than double every gradient (h/dx below about 1.5 for the Wendland kernel)
+MIN_GRADIENT_MOMENT = 0.5
+
 
 def as_vec3(values) -> np.ndarray:
     """A point or vector of dim entries as a (3,) float64 array, zero-padded (2D lives in the x-y plane)."""
@@ -199,7 +203,16 @@ class Scene:
                     raise ValueError(f"periodic axis {AXIS_NAMES[a]}: the tank's length {length:.6g} m must be at least "
                                      f"2 h = {2.0 * h:.6g} m (twice the support radius) so no pair is found twice")
         volume = 1.0 / lattice_kernel_sum(num.kernel, self.dim, h, dx)  # V0, m^dim
-        gradient_scale = 1.0 / lattice_gradient_moment(num.kernel, self.dim, h, dx) if num.gradient_correction else 1.0
+        gradient_scale = 1.0
+        if num.gradient_correction:
+            moment = lattice_gradient_moment(num.kernel, self.dim, h, dx)
+            if not moment >= MIN_GRADIENT_MOMENT:  # h/dx near 1: hardly a neighbour inside h
+                effect = (f"the correction would scale gradients by {1.0 / moment:.3g}" if moment > 0.0 else
+                          "no lattice neighbour lies inside h")
+                raise ValueError(f"support_ratio = {num.support_ratio:g} is too small for gradient_correction with "
+                                 f"kernel {num.kernel!r} ({effect}); use support_ratio >= 1.5 or "
+                                 f"gradient_correction=False")
+            gradient_scale = 1.0 / moment
         rho0 = self.rest_density
         incompressible = num.solver == "dfsph"
         c0 = num.c0

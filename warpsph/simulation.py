@@ -251,10 +251,11 @@ class Simulation:
         self.clock.set_end_time(end_time)
         graphs = self.frame_graphs
         with wp.ScopedDevice(self.model.device):
+            stepped = False  # dt = 0 is the clock before its first substep; after one it is a collapse
             while True:
                 now, dt = self.time, self.last_dt
                 # checked before the end test too, so a step that collapsed in a frame's last batch stops that frame
-                if not (math.isfinite(now) and math.isfinite(dt)) or 0.0 < dt < self.min_dt:
+                if not (math.isfinite(now) and math.isfinite(dt)) or (0.0 < dt or stepped) and dt < self.min_dt:
                     raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time "
                                              f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
                                              f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
@@ -264,10 +265,12 @@ class Simulation:
                 if graphs and batch > 1:
                     graphs = self._graphed_substeps(batch, end_time)
                     if graphs:
+                        stepped = True
                         self.check_divergence()
                         continue
                 for _ in range(batch):
                     self._clocked_substep()
+                stepped = True
                 self.check_divergence()  # on the device; the host reads one flag per batch of substeps
 
     def _graphed_substeps(self, count: int, end_time: float) -> bool:
