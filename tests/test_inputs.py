@@ -234,3 +234,30 @@ def test_advance_to_needs_a_finite_end_time():
     for bad in (float("inf"), float("nan")):
         with pytest.raises(ValueError, match="end_time must be a finite time"):
             sim.advance_to(bad)
+
+
+def test_fluid_blocks_may_touch_but_not_overlap():
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.3, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.1))
+    scene.add_fluid_block((0.1, 0.0), (0.2, 0.1))  # touching: fine
+    with pytest.raises(ValueError, match="overlaps the fluid block"):
+        scene.add_fluid_block((0.15, 0.05), (0.25, 0.15))
+
+
+def test_obstacles_lie_inside_the_tank_and_do_not_overlap():
+    """An obstacle through the floor doubled the wall particles there, one outside the tank was silently kept, and
+    the same box added twice doubled all of its particles."""
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.3, 0.2))
+    scene.add_obstacle_box((0.1, 0.0), (0.12, 0.05))  # on the floor: touching is fine
+    scene.add_obstacle_box((0.12, 0.0), (0.14, 0.03))  # touching the first: fine
+    for lower, upper, words in (((0.2, -0.02), (0.22, 0.05), "reaches outside the tank"),
+                                ((0.5, 0.0), (0.52, 0.05), "reaches outside the tank"),
+                                ((0.1, 0.0), (0.12, 0.05), "overlaps the obstacle")):
+        with pytest.raises(ValueError, match=words):
+            scene.add_obstacle_box(lower, upper)
+    late = ws.Scene(dim=2, spacing=0.01)
+    late.add_obstacle_box((0.5, 0.0), (0.52, 0.05))
+    with pytest.raises(ValueError, match="add_tank: the obstacle .* reaches outside the tank"):
+        late.add_tank((0.0, 0.0), (0.3, 0.2))

@@ -85,6 +85,8 @@ class Scene:
         self.tank = Box(lo, hi)
         for block in self.fluid_blocks:
             self._check_block_in_tank(block, caller="add_tank")
+        for obstacle in self.obstacles:
+            self._check_obstacle_in_tank(obstacle, caller="add_tank")
         return self
 
     def add_fluid_block(self, lower, upper, velocity=None) -> "Scene":
@@ -100,17 +102,43 @@ class Scene:
         self._check_block_in_tank(block)
         for obstacle in self.obstacles:
             self._check_no_overlap(block, obstacle)
+        for other in self.fluid_blocks:
+            if self._overlap(block, other):
+                raise ValueError(f"add_fluid_block: the fluid block [{lo}, {hi}] overlaps the fluid block "
+                                 f"[{other.lower}, {other.upper}]; the particles there would be doubled (blocks may "
+                                 f"touch, not overlap)")
         self.fluid_blocks.append(block)
         return self
 
     def add_obstacle_box(self, lower, upper) -> "Scene":
-        """A static solid box [lower, upper] (m), sampled with boundary particles."""
+        """A static solid box [lower, upper] (m) inside the tank, sampled with boundary particles. It may touch the
+        tank's walls and other obstacles but not cross or overlap them (their wall particles would be doubled)."""
         lo, hi = check_box("lower", lower, "upper", upper, self.dim)
         box = Box(lo, hi)
         for block in self.fluid_blocks:
             self._check_no_overlap(block, box, caller="add_obstacle_box")
+        self._check_obstacle_in_tank(box)
+        for other in self.obstacles:
+            if self._overlap(box, other):
+                raise ValueError(f"add_obstacle_box: the obstacle [{lo}, {hi}] overlaps the obstacle "
+                                 f"[{other.lower}, {other.upper}]; obstacles may touch, not overlap")
         self.obstacles.append(box)
         return self
+
+    def _overlap(self, a, b) -> bool:
+        """Whether boxes ``a`` and ``b`` (lower/upper, m) share interior volume (touching faces do not count)."""
+        tol = 1e-9 * max(1.0, *(abs(v) for v in (*a.upper, *b.upper)))
+        return all(a.lower[k] < b.upper[k] - tol and b.lower[k] < a.upper[k] - tol for k in range(self.dim))
+
+    def _check_obstacle_in_tank(self, box: Box, caller: str = "add_obstacle_box") -> None:
+        if self.tank is None:
+            return
+        tol = 1e-9 * max(1.0, max(abs(v) for v in self.tank.upper))
+        for a in range(self.dim):
+            if box.lower[a] < self.tank.lower[a] - tol or box.upper[a] > self.tank.upper[a] + tol:
+                raise ValueError(f"{caller}: the obstacle [{box.lower}, {box.upper}] reaches outside the tank "
+                                 f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; an obstacle must lie inside "
+                                 f"the tank (it may touch its walls)")
 
     def _block_counts(self, lo, hi) -> list[int]:
         return [int(math.floor((hi[a] - lo[a]) / self.spacing + 1e-9)) for a in range(self.dim)]
