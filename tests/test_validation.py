@@ -97,9 +97,28 @@ def test_sim_probe_on_obstacle_faces_reads_hydrostatic_pressure(device, dim):
 def test_probe_rejects_bad_points():
     sim = ws.Scene(dim=2, spacing=0.02).add_tank((0, 0), (0.1, 0.1)).add_fluid_block((0, 0), (0.1, 0.04)).build(
         device="cpu")
-    for bad, word in (([[0.0, 0.0, 0.0, 0.0]], "shape"), ([[np.nan, 0.0]], "finite"), ("x", "points")):
+    for bad, word in (([[0.0, 0.0, 0.0, 0.0]], "shape"), ([[np.nan, 0.0]], "finite"), ("x", "points"),
+                      ([[0.05, 0.02, 0.01]], "z must be 0")):
         with pytest.raises(ValueError, match=word):
             sim.probe_pressure(bad)
+
+
+def test_probe_in_a_periodic_channel_sees_across_the_faces():
+    """A channel periodic along x with gravity tilted along it: the fluid's pressure depends on y only (gravity's x
+    part sets up no hydrostatic pressure along a periodic axis), and so must the probes, at the faces and at points
+    outside the box that are images of points inside (they read the faces' one-sided sums and the full gravity, and
+    NaN outside)."""
+    dx = 0.01
+    scene = ws.Scene(dim=2, spacing=dx, gravity=(2.0, -9.81), periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.2, 0.1))
+    scene.add_fluid_block((0.0, 0.0), (0.2, 0.06))
+    sim = scene.build(device="cpu")
+    y = 0.045
+    row = sim.pressures()[np.isclose(sim.positions()[:, 1], y)]
+    assert np.ptp(row) < 1e-3 * row.mean()
+    probes = sim.probe_pressure([[0.1, y], [0.0, y], [0.005, y], [0.195, y], [0.25, y], [-0.05, y]])
+    np.testing.assert_allclose(probes, probes[0], rtol=2e-5)  # the same wherever along x (before: 137-150 Pa, NaN outside)
+    np.testing.assert_allclose(probes, row.mean(), rtol=1e-3)
 
 
 # ---- the cases at level 0 ---------------------------------------------------------------------------------------

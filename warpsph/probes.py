@@ -11,6 +11,8 @@ first-order correction for gravity only (the fluid's own acceleration is not inc
 rest). ``hydrostatic_correction=False`` gives the plain Shepard sum, exact for a constant field.
 
 A point with no fluid particle within h gets NaN (no fluid to measure: e.g. a sensor before the water arrives).
+With periodic axes a point is wrapped into the periodic box and sees the fluid across its faces, and g is the
+hydrostatic gravity (zero along periodic axes, as the Scene's initial pressure).
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ def make_probe_kernel(kernel: str, dim: int):
         h: float,  # support radius, m
         gravity: wp.vec3,  # m/s^2
         hydrostatic: int,  # 1: add rho_f g . (x - x_f) (Adami et al. 2012, Eq. 27)
-        probe_pressures: wp.array(dtype=wp.float32),  # out, Pa, (P,)
-        probe_weights: wp.array(dtype=wp.float32),  # out, sum_f W, 1/m^dim, (P,)
+        probe_pressures: wp.array(dtype=wp.float32),  # in/out, sum_f p W, Pa/m^dim, (P,)
+        probe_weights: wp.array(dtype=wp.float32),  # in/out, sum_f W, 1/m^dim, (P,)
     ):
         k = wp.tid()
         x = points[k]
@@ -55,17 +57,15 @@ def make_probe_kernel(kernel: str, dim: int):
                     p += densities[j] * wp.dot(gravity, x_kj)
                 weight += w
                 p_sum += p * w
-        probe_weights[k] = weight
-        if weight > 0.0:
-            probe_pressures[k] = p_sum / weight
-        else:
-            probe_pressures[k] = 0.0
+        probe_weights[k] += weight  # summed over the periodic images of the points (one launch each)
+        probe_pressures[k] += p_sum
 
     return probe_pressure_pass
 
 
 def check_points(points, dim: int) -> np.ndarray:
-    """``points`` as a (P, 3) float32 array in m: (P, dim) or (P, 3) input, finite; ValueError otherwise."""
+    """``points`` as a (P, 3) float32 array in m: (P, dim) or (P, 3) input (z = 0 in 2D), finite; ValueError
+    otherwise."""
     try:
         pts = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError):
@@ -76,24 +76,47 @@ def check_points(points, dim: int) -> np.ndarray:
         raise ValueError(f"points must have shape (P, {dim}) or (P, 3) with P >= 1 (m); got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise ValueError("points must be finite (m)")
+    if dim == 2 and pts.shape[1] == 3 and np.any(pts[:, 2] != 0.0):
+        raise ValueError("points: a 2D scene lives in the x-y plane, so z must be 0 (or give (P, 2) points)")
     out = np.zeros((pts.shape[0], 3), dtype=np.float32)
     out[:, : pts.shape[1]] = pts
     return out
 
 
+def periodic_images(points: np.ndarray, lower, lengths) -> list[np.ndarray]:
+    """The points wrapped into the periodic box (``lower`` (3,) m; ``lengths`` (3,) m, 0 on non-periodic axes) and
+    shifted by -L, 0, +L on every periodic axis: the query points whose fluid neighbours together are the periodic
+    neighbours of the points (L >= 2 h, so each fluid particle is within h of at most one image)."""
+    lengths = np.asarray(lengths, np.float64)
+    axes = [a for a in range(3) if lengths[a] > 0.0]
+    wrapped = points.astype(np.float64)
+    for a in axes:
+        wrapped[:, a] = lower[a] + np.mod(wrapped[:, a] - lower[a], lengths[a])
+    images = [wrapped]
+    for a in axes:
+        images = [im + shift for im in images for shift in
+                  (np.eye(3)[a] * -lengths[a], np.zeros(3), np.eye(3)[a] * lengths[a])]
+    return [im.astype(np.float32) for im in images]
+
+
 def probe_pressure(grid_id, positions: wp.array, densities: wp.array, pressures: wp.array, points: np.ndarray,
                    support_radius: float, gravity, kernel: str, dim: int, device,
-                   hydrostatic_correction: bool = True) -> np.ndarray:
+                   hydrostatic_correction: bool = True, periodic_lower=(0.0, 0.0, 0.0),
+                   periodic_lengths=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Pressure in Pa at ``points`` ((P, 3) float32, m) from fluid particles indexed by the hash grid ``grid_id``
     (built on ``positions`` with cell size >= ``support_radius``); (P,) float64, NaN where no fluid is within h.
-    ``gravity``: (3,) m/s^2."""
+    ``gravity``: (3,) m/s^2, the hydrostatic one (zero on periodic axes). ``periodic_lengths`` (3,) m (0: not
+    periodic) and ``periodic_lower`` (3,) m: the periodic box, whose fluid is seen across its faces."""
     n = points.shape[0]
-    pts = wp.array(points, dtype=wp.vec3, device=device)
     p_out = wp.zeros(n, dtype=wp.float32, device=device)
     w_out = wp.zeros(n, dtype=wp.float32, device=device)
-    wp.launch(make_probe_kernel(kernel, dim), dim=n, device=device,
-              inputs=[grid_id, positions, densities, pressures, pts, float(support_radius),
-                      wp.vec3(*[float(g) for g in gravity]), int(bool(hydrostatic_correction)), p_out, w_out])
-    p = p_out.numpy().astype(np.float64)
-    p[w_out.numpy() <= 0.0] = np.nan
+    for image in periodic_images(points, periodic_lower, periodic_lengths):
+        wp.launch(make_probe_kernel(kernel, dim), dim=n, device=device,
+                  inputs=[grid_id, positions, densities, pressures, wp.array(image, dtype=wp.vec3, device=device),
+                          float(support_radius), wp.vec3(*[float(g) for g in gravity]),
+                          int(bool(hydrostatic_correction)), p_out, w_out])
+    weights = w_out.numpy().astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = p_out.numpy().astype(np.float64) / weights
+    p[weights <= 0.0] = np.nan
     return p

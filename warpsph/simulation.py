@@ -433,10 +433,13 @@ class Simulation:
         m = self.model
         pts = _probes.check_points(points, m.dim)
         self._refresh_density()  # pressures at the current positions; builds the neighbour grid on them
-        gravity = m.coefficients.gravity.numpy()[0]
+        gravity = np.array(m.coefficients.gravity.numpy()[0], np.float64)
+        cfg = m.config
+        gravity[list(cfg.periodic_axes)] = 0.0  # no hydrostatic pressure along a periodic axis (Scene)
         return _probes.probe_pressure(self.solver.grid.id, self.state.positions, self.state.densities,
                                       self.state.pressures, pts, m.support_radius, gravity, m.numerics.kernel,
-                                      m.dim, m.device, hydrostatic_correction=hydrostatic_correction)
+                                      m.dim, m.device, hydrostatic_correction=hydrostatic_correction,
+                                      periodic_lower=cfg.periodic_lower, periodic_lengths=cfg.periodic_lengths)
 
     # ---- frames ---------------------------------------------------------------------------------------------
     def run(self, duration: float, fps: float = 30.0, out=None, *, attributes=(), progress: bool = True,
