@@ -9,6 +9,7 @@ import pathlib
 import numpy as np
 import pytest
 
+import warpsph as ws
 from warpsph.cli import load_scene_module
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -58,3 +59,18 @@ def test_wall_pressures_equal_brute_force(device, dim, spacing):
     # a second pass gives the same pressures: the scatter's sums were cleared by the finishing pass
     solver.compute_accelerations(state)
     np.testing.assert_allclose(solver.boundary_pressures.numpy(), got, rtol=0.0, atol=1e-6 * scale)
+
+
+@pytest.mark.parametrize("length", [0.305, 0.295])
+def test_wall_volumes_follow_a_resampled_wall(length):
+    """A tank length that is not a multiple of dx is sampled with the nearest whole number of wall particles along
+    it, a little closer or wider than dx; their volumes scale with that spacing, so the resting fluid on the floor
+    still sums to rho0 (it was 0.2 % off with every wall particle at V0)."""
+    dx = 0.01
+    scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0))
+    scene.add_tank((0.0, 0.0), (length, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.2))
+    sim = scene.build(device="cpu", c0=10.0, density="summation", boundary_density="akinci2012")
+    p, rho = sim.positions(), sim.densities()
+    bottom = (p[:, 1] < dx) & (p[:, 0] > 2 * dx) & (p[:, 0] < 0.08)
+    np.testing.assert_allclose(rho[bottom], 1000.0, rtol=2e-4)

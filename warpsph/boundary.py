@@ -4,6 +4,11 @@ Walls are sampled on the fluid's lattice, ``layers = ceil(h/dx)`` particles thic
 fluid particle near a wall sees a full lattice of fluid and wall particles. Akinci's volume V_b = 1 / sum_k W_bk is,
 for a boundary particle whose neighbourhood is a full lattice, the lattice volume V0 = 1 / sum_lattice W; each wall
 particle is given V0, so a resting fluid lattice sums to rho0 next to every wall and in every corner (tested).
+Where a wall's length is not a multiple of dx its particles along it are spaced a little closer or wider (the
+nearest whole number of them); their volumes are scaled by that spacing over dx (``tank_volume_factors``,
+``solid_box_volume_factor``), so the wall holds the same volume per area. The fluid lattice next to such a wall
+is still offset from it by up to dx/2, which no volume removes (a 0.065 m obstacle at dx = 0.01 m: the fluid beside
+it sums to 991 kg/m^3 instead of 981 without the scaling; 1000 at 0.06 m): sizes that are multiples of dx are exact.
 """
 
 from __future__ import annotations
@@ -15,9 +20,32 @@ import numpy as np
 
 def _axis_coordinates(lo: float, hi: float, spacing: float) -> np.ndarray:
     """Cell centres of a lattice filling [lo, hi] with spacing as close to ``spacing`` as fits a whole number."""
-    n = max(1, int(round((hi - lo) / spacing)))
-    d = (hi - lo) / n
-    return lo + (np.arange(n) + 0.5) * d
+    d = lattice_step(lo, hi, spacing)
+    return lo + (np.arange(int(round((hi - lo) / d))) + 0.5) * d
+
+
+def lattice_step(lo: float, hi: float, spacing: float) -> float:
+    """The spacing ``_axis_coordinates`` uses along [lo, hi] (m): (hi - lo) / round((hi - lo) / spacing)."""
+    return (hi - lo) / max(1, int(round((hi - lo) / spacing)))
+
+
+def tank_volume_factors(points: np.ndarray, lower, upper, spacing: float, dim: int) -> np.ndarray:
+    """Per wall particle of ``sample_tank`` (``points`` (Nb, 3) m), its volume over the lattice volume V0
+    (dimensionless, (Nb,)): along an axis where the particle lies within [lower, upper] the walls are sampled at
+    ``lattice_step`` rather than ``spacing`` (a tank length that is not a multiple of dx), so it stands for that much
+    more or less wall; the layers outside are at ``spacing``."""
+    factors = np.ones(len(points))
+    for a in range(dim):
+        step = lattice_step(lower[a], upper[a], spacing)
+        inside = (points[:, a] > lower[a]) & (points[:, a] < upper[a])
+        factors[inside] *= step / spacing
+    return factors
+
+
+def solid_box_volume_factor(lower, upper, spacing: float, dim: int) -> float:
+    """The volume of each particle of ``sample_solid_box`` over V0 (dimensionless): the product over the axes of
+    ``lattice_step`` / ``spacing``."""
+    return float(np.prod([lattice_step(lower[a], upper[a], spacing) / spacing for a in range(dim)]))
 
 
 def wall_layers(support_radius: float, spacing: float) -> int:

@@ -283,16 +283,21 @@ class Scene:
         layers = _boundary.wall_layers(h, dx)
         walls = [np.zeros((0, 3))]
         normals = [np.zeros((0, 3))]
+        volume_factors = [np.zeros(0)]  # each wall particle's volume over V0
         if self.tank is not None:
             walls.append(_boundary.sample_tank(self.tank.lower, self.tank.upper, dx, layers, self.dim, self.periodic))
             normals.append(_boundary.tank_normals(walls[-1], self.tank.lower, self.tank.upper, self.dim))
+            volume_factors.append(_boundary.tank_volume_factors(walls[-1], self.tank.lower, self.tank.upper, dx,
+                                                                self.dim))
         for ob in self.obstacles:
             walls.append(_boundary.sample_solid_box(ob.lower, ob.upper, dx, layers, self.dim))
             tank = None if self.tank is None else (self.tank.lower, self.tank.upper)
             normals.append(_boundary.solid_box_normals(walls[-1], ob.lower, ob.upper, self.dim, tank))
+            volume_factors.append(np.full(len(walls[-1]), _boundary.solid_box_volume_factor(ob.lower, ob.upper, dx,
+                                                                                            self.dim)))
         boundary_positions = np.concatenate(walls)
         boundary_normals = np.concatenate(normals)
-        boundary_volumes = np.full(len(boundary_positions), volume)
+        boundary_volumes = volume * np.concatenate(volume_factors)  # m^dim
 
         if self.tank is not None:
             lo, hi = as_vec3(self.tank.lower), as_vec3(self.tank.upper)
