@@ -4,6 +4,7 @@ Every test takes the ``device`` fixture; the ones that build a simulation build 
 let a substep run first (``run`` with a bad ``out`` is checked for that).
 """
 
+import numpy as np
 import pytest
 
 import warpsph as ws
@@ -261,3 +262,19 @@ def test_obstacles_lie_inside_the_tank_and_do_not_overlap():
     late.add_obstacle_box((0.5, 0.0), (0.52, 0.05))
     with pytest.raises(ValueError, match="add_tank: the obstacle .* reaches outside the tank"):
         late.add_tank((0.0, 0.0), (0.3, 0.2))
+
+
+def test_stacked_fluid_blocks_start_as_one_hydrostatic_column():
+    """Two blocks stacked along gravity start at the pressure of the one tall block they make (the lower block's
+    pressure was counted from its own top, a jump of rho g H/2 at the seam); a block beside them keeps its own."""
+    def masses(*blocks):
+        scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -9.81))
+        scene.add_tank((0.0, 0.0), (0.4, 0.3))
+        for lower, upper in blocks:
+            scene.add_fluid_block(lower, upper)
+        sim = scene.build(device="cpu")
+        order = np.lexsort(sim.state.positions.numpy()[:, :2].T)
+        return sim.state.masses.numpy()[order]
+    one = masses(((0.0, 0.0), (0.1, 0.2)), ((0.2, 0.0), (0.3, 0.1)))
+    stacked = masses(((0.0, 0.0), (0.1, 0.1)), ((0.0, 0.1), (0.1, 0.2)), ((0.2, 0.0), (0.3, 0.1)))
+    np.testing.assert_array_equal(stacked, one)

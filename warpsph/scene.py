@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-
+import functools
 import math
 from dataclasses import dataclass
 
@@ -140,6 +140,41 @@ class Scene:
                                  f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; an obstacle must lie inside "
                                  f"the tank (it may touch its walls)")
 
+    @staticmethod
+    def _span_along(block, up: np.ndarray) -> tuple[float, float]:
+        """(bottom, top) of a box along the unit vector ``up``, m: the extremes over its corners."""
+        corners = np.array(np.meshgrid(*[[as_vec3(block.lower)[a], as_vec3(block.upper)[a]] for a in range(3)],
+                                       indexing="ij")).reshape(3, -1).T @ up
+        return float(corners.min()), float(corners.max())
+
+    def _surface_heights(self, pts: np.ndarray, index: int, up: np.ndarray) -> np.ndarray:
+        """Height along ``up`` (unit (3,)) in m of the free surface above each of ``pts`` ((n, 3) m, particles of
+        fluid block ``index``): its block's top, raised through every block stacked on it (touching or overlapping
+        along ``up`` and covering the particle across it), so stacked blocks start with one hydrostatic column. With
+        gravity off the coordinate axes, each block's own top."""
+        span = functools.partial(self._span_along, up=up)
+        surface = np.full(len(pts), span(self.fluid_blocks[index])[1])
+        axis = int(np.argmax(np.abs(up)))
+        if not math.isclose(abs(up[axis]), 1.0):
+            return surface
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(pts)))) if len(pts) else 0.0
+        columns = []  # (bottom, top, covers the particles across up) of every block
+        for block in self.fluid_blocks:
+            covers = np.ones(len(pts), dtype=bool)
+            for a in range(self.dim):
+                if a != axis:
+                    covers &= (pts[:, a] >= block.lower[a] - tol) & (pts[:, a] <= block.upper[a] + tol)
+            columns.append((*span(block), covers))
+        raised = True
+        while raised:  # at most one pass per block
+            raised = False
+            for bottom, top, covers in columns:
+                lift = covers & (bottom <= surface + tol) & (top > surface + tol)
+                if np.any(lift):
+                    surface[lift] = top
+                    raised = True
+        return surface
+
     def _block_counts(self, lo, hi) -> list[int]:
         return [int(math.floor((hi[a] - lo[a]) / self.spacing + 1e-9)) for a in range(self.dim)]
 
@@ -178,15 +213,17 @@ class Scene:
         return g
 
     def fluid_height(self) -> float:
-        """The tallest fluid block's height along gravity (its non-periodic part) in m (0 without gravity)."""
+        """The tallest fluid column's height along gravity (its non-periodic part) in m (0 without gravity): a
+        block's height, or of blocks stacked on one another the column they make (``_surface_heights``)."""
         g = self._hydrostatic_gravity3()
         gn = np.linalg.norm(g)
         if gn == 0.0:
             return 0.0
         up = -g / gn
         heights = []
-        for b in self.fluid_blocks:
-            heights.append(abs(float(np.dot(as_vec3(b.upper) - as_vec3(b.lower), up))))
+        for index, b in enumerate(self.fluid_blocks):
+            bottom = self._span_along(b, up)[0]
+            heights.append(float(np.max(self._surface_heights(self._block_positions(b), index, up))) - bottom)
         return max(heights)
 
     def expected_max_speed(self) -> float:
@@ -257,14 +294,12 @@ class Scene:
         positions, velocities, masses = [], [], []
         g = self._hydrostatic_gravity3()
         gn = float(np.linalg.norm(g))
-        for block in self.fluid_blocks:
+        for index, block in enumerate(self.fluid_blocks):
             pts = self._block_positions(block)
             pressure = np.zeros(len(pts))
             if gn > 0.0:
                 up = -g / gn
-                lo, hi = as_vec3(block.lower), as_vec3(block.upper)
-                corners = np.array(np.meshgrid(*[[lo[a], hi[a]] for a in range(3)], indexing="ij")).reshape(3, -1).T
-                surface = float(np.max(corners @ up))
+                surface = self._surface_heights(pts, index, up)
                 pressure = rho0 * gn * np.maximum(surface - pts @ up, 0.0)  # hydrostatic, Pa
             if incompressible:
                 # DFSPH: the lattice at rest with m = rho0 V0 sums to rho0; the solver finds the pressure itself
