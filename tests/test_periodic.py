@@ -288,3 +288,19 @@ def test_image_shifts_cover_every_combination_once():
     assert host[0] == (0.0, 0.0, 0.0) and len(set(host)) == 9
     assert {v[0] for v in host} == {0.0, -2.0, 2.0} and {v[1] for v in host} == {0.0}
     assert {v[2] for v in host} == {0.0, -4.0, 4.0}
+
+
+def test_obstacle_face_on_a_periodic_face_keeps_its_normal():
+    """An obstacle standing at x = 0 in a channel periodic along x: its -x face sees the fluid through the periodic
+    image, so its particles' normals point along -x (the face was dropped as if it stood against a wall, giving
+    normals along +y or the diagonal, which the wall terms with wall normals read)."""
+    dx = 0.01
+    scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, -9.81), periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.4, 0.2))
+    scene.add_obstacle_box((0.0, 0.0), (0.06, 0.06))
+    scene.add_fluid_block((0.06, 0.0), (0.4, 0.1))
+    sim = scene.build(device="cpu")
+    pos, normals = sim.model.boundary_positions.numpy(), sim.model.boundary_normals.numpy()
+    face = (pos[:, 0] < dx) & (pos[:, 1] > 0.0) & (pos[:, 1] < 0.05)  # the obstacle's x = 0 column, above the floor
+    assert face.sum() == 5
+    np.testing.assert_allclose(normals[face], [[-1.0, 0.0, 0.0]] * 5, atol=1e-6)

@@ -98,19 +98,21 @@ def tank_normals(points: np.ndarray, lower, upper, dim: int) -> np.ndarray:
     return _normalised(n)
 
 
-def solid_box_normals(points: np.ndarray, lower, upper, dim: int, tank=None) -> np.ndarray:
+def solid_box_normals(points: np.ndarray, lower, upper, dim: int, tank=None, periodic_axes=()) -> np.ndarray:
     """Unit outward normals (Nb, 3), dimensionless, of an obstacle box's particles ``points`` (Nb, 3) m: the outward
     normal of the face nearest to the particle; where two or three faces are equally near (edges, corners: depths
     equal to 1e-6 of the box size), the normalised sum of their normals. ``tank`` = (lower, upper) m: faces on or
-    beyond the tank's walls (a box standing on the floor) face no fluid and are left out."""
+    beyond the tank's walls (a box standing on the floor) face no fluid and are left out, except on
+    ``periodic_axes``, which have no walls: there the fluid sees the face through the periodic image."""
     pts = points[:, :dim]
     lo, hi = np.asarray(lower[:dim], float), np.asarray(upper[:dim], float)
     tol = 1e-6 * float(np.max(hi - lo))
     depth_lo, depth_hi = pts - lo, hi - pts
     if tank is not None:
         t_lo, t_hi = np.asarray(tank[0][:dim], float), np.asarray(tank[1][:dim], float)
-        depth_lo = np.where(lo <= t_lo + tol, np.inf, depth_lo)
-        depth_hi = np.where(hi >= t_hi - tol, np.inf, depth_hi)
+        walled = np.array([a not in periodic_axes for a in range(dim)])
+        depth_lo = np.where(walled & (lo <= t_lo + tol), np.inf, depth_lo)
+        depth_hi = np.where(walled & (hi >= t_hi - tol), np.inf, depth_hi)
     nearest = np.minimum(depth_lo.min(1), depth_hi.min(1))[:, None]
     n = np.zeros((len(points), 3))
     n[:, :dim] = (depth_hi <= nearest + tol).astype(float) - (depth_lo <= nearest + tol).astype(float)

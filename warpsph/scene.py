@@ -327,7 +327,7 @@ class Scene:
         for ob in self.obstacles:
             walls.append(_boundary.sample_solid_box(ob.lower, ob.upper, dx, layers, self.dim))
             tank = None if self.tank is None else (self.tank.lower, self.tank.upper)
-            normals.append(_boundary.solid_box_normals(walls[-1], ob.lower, ob.upper, self.dim, tank))
+            normals.append(_boundary.solid_box_normals(walls[-1], ob.lower, ob.upper, self.dim, tank, self.periodic))
             volume_factors.append(np.full(len(walls[-1]), _boundary.solid_box_volume_factor(ob.lower, ob.upper, dx,
                                                                                             self.dim)))
         boundary_positions = np.concatenate(walls)
