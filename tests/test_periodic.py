@@ -304,3 +304,12 @@ def test_obstacle_face_on_a_periodic_face_keeps_its_normal():
     face = (pos[:, 0] < dx) & (pos[:, 1] > 0.0) & (pos[:, 1] < 0.05)  # the obstacle's x = 0 column, above the floor
     assert face.sum() == 5
     np.testing.assert_allclose(normals[face], [[-1.0, 0.0, 0.0]] * 5, atol=1e-6)
+
+
+def test_gravity_only_along_a_periodic_axis_asks_for_c0():
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(9.81, 0.0), periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.2, 0.1))
+    scene.add_fluid_block((0.0, 0.0), (0.2, 0.06))
+    with pytest.raises(ValueError, match="c0: with gravity only along periodic axes"):
+        scene.build(device="cpu")
+    scene.build(device="cpu", c0=5.0)

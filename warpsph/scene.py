@@ -286,7 +286,9 @@ class Scene:
             if v_max <= 0.0:
                 use = ("the divergence guard's reference speed (DFSPH has no speed of sound)" if incompressible
                        else "the speed of sound")
-                raise ValueError(f"c0: with no gravity and fluid at rest {use} cannot be inferred; "
+                why = ("gravity only along periodic axes (it drives a flow whose speed is not known beforehand)"
+                       if self.periodic and np.any(self._gravity3()) else "no gravity")
+                raise ValueError(f"c0: with {why} and fluid at rest {use} cannot be inferred; "
                                  "pass c0 (m/s, > 0) to build()")
             c0 = 10.0 * v_max  # DFSPH: only the divergence guard's reference speed (Simulation.speed_limit)
         stiffness = num.stiffness or stiffness_from_speed_of_sound(num.state_equation, c0, rho0)
