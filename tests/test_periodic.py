@@ -313,3 +313,12 @@ def test_gravity_only_along_a_periodic_axis_asks_for_c0():
     with pytest.raises(ValueError, match="c0: with gravity only along periodic axes"):
         scene.build(device="cpu")
     scene.build(device="cpu", c0=5.0)
+
+
+def test_periodic_length_must_be_whole_spacings():
+    """A periodic length that is not a whole number of spacings leaves a seam in the lattice at the periodic face."""
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -9.81), periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.205, 0.1))
+    scene.add_fluid_block((0.0, 0.0), (0.2, 0.06))
+    with pytest.raises(ValueError, match="whole number of spacings"):
+        scene.build(device="cpu")

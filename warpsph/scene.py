@@ -267,6 +267,11 @@ class Scene:
                 if length < 2.0 * h * (1.0 - 1e-9):
                     raise ValueError(f"periodic axis {AXIS_NAMES[a]}: the tank's length {length:.6g} m must be at least "
                                      f"2 h = {2.0 * h:.6g} m (twice the support radius) so no pair is found twice")
+                cells = length / dx
+                if abs(cells - round(cells)) > 1e-6 * max(1.0, cells):
+                    raise ValueError(f"periodic axis {AXIS_NAMES[a]}: the tank's length {length:.6g} m must be a whole "
+                                     f"number of spacings ({cells:.4g} x {dx:g} m), or the lattice has a seam at the "
+                                     f"periodic face")
         volume = 1.0 / lattice_kernel_sum(num.kernel, self.dim, h, dx)  # V0, m^dim
         gradient_scale = 1.0
         if num.gradient_correction:
