@@ -72,6 +72,10 @@ class SolverConfig:
     #: the wall impact term (Numerics.wall_impact_pressure): WCSPH's Riemann-solver pressure in the fluid-wall pairs,
     #: DFSPH's density prediction from max(rho, rho0) for particles approaching a wall
     wall_impact_pressure: bool = False
+    #: factor on the seed kernel's viscosity Laplacian (1 / ``kernels.lattice_laplacian_moment`` with
+    #: ``gradient_correction``, else 1): the resting lattice then gives the continuous second moment, as the gradient
+    #: correction does for gradients (2D, h = 2 dx: 1 / 0.85)
+    laplacian_scale: float = 1.0
 
     @property
     def periodic_lengths(self) -> tuple[float, float, float]:

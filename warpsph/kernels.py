@@ -372,6 +372,19 @@ def _make_lattice_eval_kernel(name: str, dim: int):
     return lattice_eval
 
 
+@functools.cache
+def _make_lattice_laplacian_kernel(name: str, dim: int):
+    """Warp kernel: the kernel's own Laplacian (seed kernels) at each given lattice offset."""
+    kf = kernel_functions(name, dim)
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def lattice_laplacian(offsets: wp.array(dtype=wp.vec3), h: float, lap_out: wp.array(dtype=float)):
+        t = wp.tid()
+        lap_out[t] = wp.static(kf.lap_w)(wp.length(offsets[t]), h)
+
+    return lattice_laplacian
+
+
 def _lattice_samples(name: str, dim: int, h: float, spacing: float):
     """Offsets x (M, dim) in m of the lattice points within [-h, h]^dim (self included) and, at each, W (M,) and
     grad W (M, dim), evaluated in float32 on device "cpu" and returned as float64 arrays."""
@@ -418,3 +431,22 @@ def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> fl
     offsets, w, grad = _lattice_samples(name, dim, h, spacing)
     moment = np.einsum("ia,ia->", offsets, grad) / np.sum(w)  # V0 = 1 / sum_lattice W
     return float(-moment / dim)
+
+
+def lattice_laplacian_moment(name: str, dim: int, h: float, spacing: float) -> float | None:
+    """``sum_j V0 |x_j|^2 lap W(x_j) / (2 dim)`` over the infinite lattice of ``spacing``, with V0 = 1 /
+    ``lattice_kernel_sum``; dimensionless, None for a kernel without its own Laplacian (only the seed's viscosity
+    kernel has one). The continuous value is 1 (int r^2 lap W dV = 2 dim for a normalised W). At small h/spacing the
+    lattice sum falls short (0.85 for "mueller2003" at h = 2 dx in 2D, 0.98 in 3D), which weakens the seed's
+    viscosity force as much; its inverse is ``SolverConfig.laplacian_scale``."""
+    if kernel_functions(*_check_name_dim(name, dim)).lap_w is None:
+        return None
+    offsets, w, _ = _lattice_samples(name, dim, h, spacing)
+    device = "cpu" if wp.is_cpu_available() else "cuda:0"
+    points = np.zeros((len(offsets), 3), dtype=np.float32)
+    points[:, :dim] = offsets
+    lap = wp.zeros(len(offsets), dtype=float, device=device)
+    wp.launch(_make_lattice_laplacian_kernel(name, dim), dim=len(offsets), device=device,
+              inputs=[wp.array(points, dtype=wp.vec3, device=device), float(h), lap])
+    r2 = np.sum(offsets**2, axis=1)
+    return float(np.sum(r2 * lap.numpy().astype(np.float64)) / np.sum(w) / (2 * dim))

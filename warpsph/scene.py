@@ -15,7 +15,7 @@ from ._checks import check_box, check_non_negative, check_positive, check_vector
 from .config import Numerics, SolverConfig
 from .eos import density_at_pressure, stiffness_from_speed_of_sound
 from .grid import grid_dimensions
-from .kernels import lattice_gradient_moment, lattice_kernel_sum
+from .kernels import lattice_gradient_moment, lattice_kernel_sum, lattice_laplacian_moment
 from .model import Coefficients, Model
 from .periodic import AXIS_NAMES, parse_periodic
 from .state import State
@@ -283,6 +283,8 @@ class Scene:
                                  f"kernel {num.kernel!r} ({effect}); use support_ratio >= 1.5 or "
                                  f"gradient_correction=False")
             gradient_scale = 1.0 / moment
+        laplacian_moment = lattice_laplacian_moment(num.kernel, self.dim, h, dx) if num.gradient_correction else None
+        laplacian_scale = 1.0 / laplacian_moment if laplacian_moment else 1.0  # the seed viscosity's Laplacian
         rho0 = self.rest_density
         incompressible = num.solver == "dfsph"
         c0 = num.c0
@@ -361,7 +363,7 @@ class Scene:
             density_diffusion=num.density_diffusion > 0.0, wall_velocity=num.wall_velocity,
             neighbour_list=num.neighbour_list,
             wall_artificial_viscosity=(num.wall_artificial_viscosity if num.alpha > 0.0 else False),
-            wall_impact_pressure=num.wall_impact_pressure)
+            wall_impact_pressure=num.wall_impact_pressure, laplacian_scale=laplacian_scale)
         coefficients = Coefficients(
             stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),
             kinematic_viscosity=wp.array([self.kinematic_viscosity], dtype=wp.float32, device=wp_device),

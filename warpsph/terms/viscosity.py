@@ -85,7 +85,8 @@ def make_pair_viscosity(cfg) -> PairViscosity:
     def physical_viscosity(a: wp.vec3, x_ij: wp.vec3, r: float, h: float, grad_w: wp.vec3, v_ij: wp.vec3, m_j: float,
                            rho_i: float, rho_j: float, l: float, mu: float) -> wp.vec3:
         if wp.static(seed_viscosity):
-            a += viscosity_mueller2003(m_j, rho_i, rho_j, v_ij, wp.static(kf.lap_w)(r, h), mu)
+            lap_w = wp.static(cfg.laplacian_scale) * wp.static(kf.lap_w)(r, h)  # lattice-corrected (SolverConfig)
+            a += viscosity_mueller2003(m_j, rho_i, rho_j, v_ij, lap_w, mu)
         if wp.static(morris_viscosity):
             a += viscosity_morris1997(m_j, rho_i, rho_j, x_ij, r, v_ij, grad_w, mu, l)
         return a
