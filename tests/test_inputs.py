@@ -253,14 +253,14 @@ def test_obstacles_lie_inside_the_tank_and_do_not_overlap():
     scene.add_tank((0.0, 0.0), (0.3, 0.2))
     scene.add_obstacle_box((0.1, 0.0), (0.12, 0.05))  # on the floor: touching is fine
     scene.add_obstacle_box((0.12, 0.0), (0.14, 0.03))  # touching the first: fine
-    for lower, upper, words in (((0.2, -0.02), (0.22, 0.05), "reaches outside the tank"),
-                                ((0.5, 0.0), (0.52, 0.05), "reaches outside the tank"),
+    for lower, upper, words in (((0.2, -0.02), (0.22, 0.05), "lies outside the tank"),
+                                ((0.5, 0.0), (0.52, 0.05), "lies outside the tank"),
                                 ((0.1, 0.0), (0.12, 0.05), "overlaps the obstacle")):
         with pytest.raises(ValueError, match=words):
             scene.add_obstacle_box(lower, upper)
     late = ws.Scene(dim=2, spacing=0.01)
     late.add_obstacle_box((0.5, 0.0), (0.52, 0.05))
-    with pytest.raises(ValueError, match="add_tank: the obstacle .* reaches outside the tank"):
+    with pytest.raises(ValueError, match="add_tank: the obstacle .* lies outside the tank"):
         late.add_tank((0.0, 0.0), (0.3, 0.2))
 
 

@@ -131,14 +131,7 @@ class Scene:
         return all(a.lower[k] < b.upper[k] - tol and b.lower[k] < a.upper[k] - tol for k in range(self.dim))
 
     def _check_obstacle_in_tank(self, box: Box, caller: str = "add_obstacle_box") -> None:
-        if self.tank is None:
-            return
-        tol = 1e-9 * max(1.0, max(abs(v) for v in self.tank.upper))
-        for a in range(self.dim):
-            if box.lower[a] < self.tank.lower[a] - tol or box.upper[a] > self.tank.upper[a] + tol:
-                raise ValueError(f"{caller}: the obstacle [{box.lower}, {box.upper}] reaches outside the tank "
-                                 f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; an obstacle must lie inside "
-                                 f"the tank (it may touch its walls)")
+        self._check_in_tank(box, caller, "obstacle", "an obstacle must lie inside the tank (it may touch its walls)")
 
     @staticmethod
     def _span_along(block, up: np.ndarray) -> tuple[float, float]:
@@ -179,13 +172,17 @@ class Scene:
         return [int(math.floor((hi[a] - lo[a]) / self.spacing + 1e-9)) for a in range(self.dim)]
 
     def _check_block_in_tank(self, block: FluidBlock, caller: str = "add_fluid_block") -> None:
+        self._check_in_tank(block, caller, "fluid block", "fluid must lie inside the tank")
+
+    def _check_in_tank(self, box, caller: str, what: str, rule: str) -> None:
+        """ValueError from ``caller`` if ``box`` (lower/upper, m) reaches outside the tank (if there is one yet)."""
         if self.tank is None:
             return
         tol = 1e-9 * max(1.0, max(abs(v) for v in self.tank.upper))
         for a in range(self.dim):
-            if block.lower[a] < self.tank.lower[a] - tol or block.upper[a] > self.tank.upper[a] + tol:
-                raise ValueError(f"{caller}: the fluid block [{block.lower}, {block.upper}] lies outside the tank "
-                                 f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; fluid must lie inside the tank")
+            if box.lower[a] < self.tank.lower[a] - tol or box.upper[a] > self.tank.upper[a] + tol:
+                raise ValueError(f"{caller}: the {what} [{box.lower}, {box.upper}] lies outside the tank "
+                                 f"[{self.tank.lower}, {self.tank.upper}] on axis {a}; {rule}")
 
     def _check_no_overlap(self, block: FluidBlock, obstacle: Box, caller: str = "add_fluid_block") -> None:
         overlap = all(block.lower[a] < obstacle.upper[a] and obstacle.lower[a] < block.upper[a] for a in range(self.dim))
