@@ -152,6 +152,39 @@ def test_bad_embedding_inputs_name_the_parameter(device):
                  densities=wp.zeros(2, dtype=wp.float32, device=device))
 
 
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_bad_step_arguments_are_refused_before_any_launch(solver):
+    """Each of these reached the kernels: an empty dt array, a scratch of another solver or a State of another size
+    (DFSPH) wrote out of bounds (the process died), and two States over the same memory gave silently wrong
+    densities. Now each is a ValueError naming the argument."""
+    density = "summation" if solver == "dfsph" else "continuity"
+    sim = small_tank("cpu", solver=solver, density=density)
+    s, other = sim.solver, small_tank("cpu", solver=solver, density=density, block=(0.05, 0.05)).state
+    for bad in (wp.zeros(0, dtype=wp.float32), wp.zeros(2, dtype=wp.float32), wp.zeros(1, dtype=wp.float64),
+                float("nan"), -1e-4, "1e-4"):
+        with pytest.raises(ValueError, match="dt"):
+            s.step(sim.state, sim.state.clone(), bad)
+    with pytest.raises(ValueError, match="state_in"):
+        s.step(other, other.clone(), DT)
+    with pytest.raises(ValueError, match="state_out"):
+        s.step(sim.state, other, DT)
+    st = sim.state
+    twin = ws.State(st.positions, st.velocities, st.masses, st.ids, st.densities, st.pressures)  # the same memory
+    with pytest.raises(ValueError, match="state_out.positions is the same memory as state_in.positions"):
+        s.step(st, twin, DT)
+    with pytest.raises(ValueError, match="external_accelerations"):
+        s.set_external_accelerations(wp.zeros((sim.fluid_count, 1), dtype=wp.vec3))
+    with pytest.raises(ValueError, match="State.positions must be a wp.array"):
+        ws.State(np.zeros((3, 3), np.float32), st.velocities, st.masses, st.ids)
+    if solver == "wcsph":
+        foreign = small_tank("cpu", block=(0.05, 0.05)).solver.new_scratch()
+        with pytest.raises(ValueError, match="scratch must be a StepScratch of this solver"):
+            s.step(st, st.clone(), DT, scratch=foreign)
+    else:
+        with wp.Tape(), pytest.raises(ValueError, match="under wp.Tape"):
+            s.step(st, st.clone(), DT)
+
+
 # ---- 3: graph capture ------------------------------------------------------------------------------------------------
 def _capture_stream(device):
     """A non-default CUDA stream (launches on any other stream would escape the capture), or None on the CPU."""
@@ -372,6 +405,15 @@ def test_tape_needs_one_grad_scratch_per_step(device):
         sim.solver.step(s0, s1, DT, scratch=scratch)
         with pytest.raises(ValueError, match="already used"):
             sim.solver.step(s1, s2, DT, scratch=scratch)
+    # a tape that is reset and recorded again may reuse the scratch, even after launches of its own (the count of
+    # the earlier recording was compared with the new one's)
+    tape = wp.Tape()
+    with tape:
+        sim.solver.step(s0, s1, DT, scratch=scratch)
+    tape.reset()
+    with tape:
+        wp.copy(s2.velocities, s0.velocities)  # a recorded launch before the step
+        sim.solver.step(s0, s1, DT, scratch=scratch)
 
 
 # ---- 6: the examples run ---------------------------------------------------------------------------------------------

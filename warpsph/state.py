@@ -37,6 +37,11 @@ class State:
 
     def __init__(self, positions: wp.array, velocities: wp.array, masses: wp.array, ids: wp.array,
                  densities: wp.array | None = None, pressures: wp.array | None = None):
+        for name, arr in (("positions", positions), ("velocities", velocities), ("masses", masses), ("ids", ids),
+                          ("densities", densities), ("pressures", pressures)):
+            if not (isinstance(arr, wp.array) or arr is None and name in ("densities", "pressures")):
+                raise ValueError(f"State.{name} must be a wp.array (State.from_numpy copies numpy arrays); got "
+                                 f"{type(arr).__name__}")
         positions, velocities = _as_vec3(positions), _as_vec3(velocities)
         n = positions.shape[0]
         for name, arr, dtype in (("positions", positions, wp.vec3), ("velocities", velocities, wp.vec3),

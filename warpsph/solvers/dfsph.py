@@ -69,6 +69,7 @@ from ..neighbour_list import NeighbourList, default_capacity
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity
 from ..timestep import Clock, make_displacement_time_step_kernel
+from .step_checks import check_dt, check_states, checked_external_accelerations
 from .wcsph import clamp_into_domain
 
 #: neighbours (fluid and wall, self excluded) below which a particle sits out the divergence solve, as a fraction of
@@ -711,11 +712,8 @@ class DFSPHSolver:
 
     def set_external_accelerations(self, accelerations: wp.array | None) -> None:
         """A user-owned wp.array(vec3, (N,)) in m/s^2 added to every particle's acceleration each step (None: off)."""
-        if accelerations is None:
-            accelerations = wp.zeros(0, dtype=wp.vec3, device=self.model.device)
-        elif accelerations.shape[0] != self.particle_count or accelerations.dtype != wp.vec3:
-            raise ValueError(f"external_accelerations must be a wp.array of vec3 with {self.particle_count} entries")
-        self.external_accelerations = accelerations
+        self.external_accelerations = checked_external_accelerations(accelerations, self.particle_count,
+                                                                     self.model.device)
 
     @property
     def last_iterations(self) -> dict:
@@ -824,8 +822,12 @@ class DFSPHSolver:
         """
         m = self.model
         n = self.numerics
-        if state_in is state_out:
-            raise ValueError("state_out must be a different State from state_in")
+        check_states(state_in, state_out, self.particle_count, m.device)
+        if clock is None:
+            check_dt(dt, m.device)
+        if wp._src.context.runtime.tape is not None:
+            raise ValueError("DFSPHSolver.step under wp.Tape: its iterative solves reuse their arrays within and "
+                             "across steps, so no gradient can be taken through them; differentiate a WCSPH model")
         N = state_in.particle_count
         if clock is not None:
             wp.launch(step_activity_clock, dim=1, device=m.device, inputs=[clock.end_time, clock.time, self._active])

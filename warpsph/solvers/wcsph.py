@@ -37,6 +37,7 @@ from ..state import State
 from ..terms.density_diffusion import density_diffusion_molteni2009
 from ..terms.viscosity import make_pair_viscosity
 from ..timestep import Clock, make_time_step_kernel
+from .step_checks import check_dt, check_states, checked_external_accelerations
 
 
 class PeriodicImages:
@@ -785,26 +786,13 @@ class WCSPHSolver:
 
     neighbours = property(lambda self: self.scratch.neighbours)
 
-    def _check_state(self, name: str, state: State) -> None:
-        if state.particle_count != self.particle_count or state.device != self.model.device:
-            raise ValueError(f"{name} must hold {self.particle_count} particles on {self.model.device}; got "
-                             f"{state.particle_count} on {state.device}")
-
     def set_external_accelerations(self, accelerations: wp.array | None) -> None:
         """A user-owned wp.array(vec3, (N,)) in m/s^2 added to every particle's acceleration each step (None: off).
 
         The array is read, not copied, at every step: fill it from your own kernel between steps (or inside a captured
         graph). Index i is particle i of the stepped ``State`` (storage order, not id order). Give it
         ``requires_grad=True`` to get d loss / d a_ext from a ``wp.Tape``."""
-        if accelerations is None:
-            accelerations = wp.zeros(0, dtype=wp.vec3, device=self.model.device)
-        elif (not isinstance(accelerations, wp.array) or accelerations.ndim != 1
-              or accelerations.shape[0] != self.particle_count or accelerations.dtype != wp.vec3):
-            raise ValueError(f"external_accelerations must be a 1-D wp.array of vec3 with {self.particle_count} "
-                             f"entries (m/s^2), or None")
-        elif accelerations.device != self.model.device:
-            raise ValueError(f"external_accelerations lives on {accelerations.device}; the model on "
-                             f"{self.model.device}")
+        accelerations = checked_external_accelerations(accelerations, self.particle_count, self.model.device)
         self.external_accelerations = accelerations
 
     def compute_density(self, state: State, scratch: StepScratch | None = None) -> None:
@@ -871,21 +859,26 @@ class WCSPHSolver:
             scratch: the working arrays to use (default ``self.scratch``); one per step for ``wp.Tape``
         """
         m = self.model
-        if state_in is state_out:
-            raise ValueError("state_out must be a different State from state_in")
-        self._check_state("state_in", state_in)
-        self._check_state("state_out", state_out)
+        check_states(state_in, state_out, self.particle_count, m.device)
+        if clock is None:
+            check_dt(dt, m.device)
         s = scratch or self.scratch
+        if not isinstance(s, StepScratch) or s.accelerations.shape[0] != self.particle_count \
+                or s.boundary_pressures.shape[0] != m.boundary_count or s.accelerations.device != m.device:
+            raise ValueError(f"scratch must be a StepScratch of this solver ({self.particle_count} particles, "
+                             f"{m.boundary_count} wall particles on {m.device}): solver.new_scratch()")
         tape = wp._src.context.runtime.tape  # the wp.Tape recording now, if any
         if tape is not None:
             if not s.requires_grad:
                 raise ValueError("step under wp.Tape: pass scratch=solver.new_scratch(requires_grad=True), a new one "
                                  "for every taped step (the default scratch is overwritten by each step)")
-            mark = getattr(s, "_tape_mark", None)  # (tape, launches recorded before the step that last used s)
-            if mark is not None and mark[0]() is tape and len(tape.launches) > mark[1]:
+            # (tape, its launch list, launches recorded before the step that last used s); tape.reset() starts a new
+            # list, so a scratch used before a reset is free again
+            mark = getattr(s, "_tape_mark", None)
+            if mark is not None and mark[0]() is tape and mark[1] is tape.launches and len(tape.launches) > mark[2]:
                 raise ValueError("step under wp.Tape: this scratch was already used by a step on this tape; each taped "
                                  "step needs its own (solver.new_scratch(requires_grad=True))")
-            s._tape_mark = (weakref.ref(tape), len(tape.launches))
+            s._tape_mark = (weakref.ref(tape), tape.launches, len(tape.launches))
         self.compute_density(state_in, s)
         self.compute_accelerations(state_in, s)
         if clock is not None:
