@@ -436,3 +436,18 @@ def test_example_stirred_tank_spins_the_fluid_up(capsys):
 def test_example_fit_reduces_the_loss(capsys):
     losses = _load_example("fit_initial_velocity").main(["--time", "0.02", "--iterations", "3"])
     assert all(b < 0.5 * a for a, b in zip(losses, losses[1:]))  # each step at least halves the ballistic error^2
+
+
+def test_model_by_hand_needs_a_domain_for_its_clamp():
+    """A hand-built Model whose config clamps into the tank but that is given no domain clamped every particle into
+    the box (0, 0, 0) - (0, 0, 0); the two must agree."""
+    m = small_tank("cpu").model
+    kw = dict(dim=m.dim, spacing=m.spacing, support_radius=m.support_radius, rest_density=m.rest_density,
+              speed_of_sound=m.speed_of_sound, particle_volume=m.particle_volume, gradient_scale=m.gradient_scale,
+              numerics=m.numerics, config=m.config, coefficients=m.coefficients,
+              boundary_positions=m.boundary_positions.numpy(), boundary_volumes=m.boundary_volumes.numpy(),
+              grid_dims=m.grid_dims, device=m.device)
+    assert m.config.has_domain_clamp
+    with pytest.raises(ValueError, match="domain and config.has_domain_clamp must agree"):
+        ws.Model(domain=None, **kw)
+    ws.Model(domain=((0.0, 0.0, 0.0), (0.12, 0.1, 0.0)), **kw)

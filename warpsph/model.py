@@ -97,6 +97,9 @@ class Model:
         if nb:
             self.boundary_grid = wp.HashGrid(*self.grid_dims, device=device)
             self.boundary_grid.build(self.boundary_positions, self.support_radius)
+        if (domain is not None) != bool(config.has_domain_clamp):
+            raise ValueError(f"domain and config.has_domain_clamp must agree (a clamp needs the box to clamp into); got "
+                             f"domain={domain!r}, has_domain_clamp={config.has_domain_clamp}")
         if domain is None:
             self.domain_lower = self.domain_upper = None
         else:
