@@ -357,37 +357,29 @@ def kernel_functions(name: str, dim: int) -> KernelFunctions:
 # --------------------------------------------------------------------------------------
 @functools.cache
 def _make_lattice_eval_kernel(name: str, dim: int):
-    """Warp kernel: W and grad W at each given lattice offset, with the solver's own ``wp.func``s."""
+    """Warp kernel: W, grad W and (seed kernels; else 0) the kernel's own Laplacian at each given lattice offset, with
+    the solver's own ``wp.func``s."""
     kf = kernel_functions(name, dim)
+    has_laplacian = kf.lap_w is not None
 
     @wp.kernel(enable_backward=False, module="unique")
     def lattice_eval(offsets: wp.array(dtype=wp.vec3), h: float, w_out: wp.array(dtype=float),
-                     grad_out: wp.array(dtype=wp.vec3)):
+                     grad_out: wp.array(dtype=wp.vec3), lap_out: wp.array(dtype=float)):
         t = wp.tid()
         x = offsets[t]
         r = wp.length(x)
         w_out[t] = wp.static(kf.w)(r, h)
         grad_out[t] = wp.static(kf.grad_w)(x, r, h)
+        if wp.static(has_laplacian):
+            lap_out[t] = wp.static(kf.lap_w)(r, h)
 
     return lattice_eval
 
 
-@functools.cache
-def _make_lattice_laplacian_kernel(name: str, dim: int):
-    """Warp kernel: the kernel's own Laplacian (seed kernels) at each given lattice offset."""
-    kf = kernel_functions(name, dim)
-
-    @wp.kernel(enable_backward=False, module="unique")
-    def lattice_laplacian(offsets: wp.array(dtype=wp.vec3), h: float, lap_out: wp.array(dtype=float)):
-        t = wp.tid()
-        lap_out[t] = wp.static(kf.lap_w)(wp.length(offsets[t]), h)
-
-    return lattice_laplacian
-
-
 def _lattice_samples(name: str, dim: int, h: float, spacing: float):
-    """Offsets x (M, dim) in m of the lattice points within [-h, h]^dim (self included) and, at each, W (M,) and
-    grad W (M, dim), evaluated in float32 on device "cpu" and returned as float64 arrays."""
+    """Offsets x (M, dim) in m of the lattice points within [-h, h]^dim (self included) and, at each, W (M,),
+    grad W (M, dim) and the kernel's own Laplacian (M,) (zeros for a kernel without one), evaluated in float32 on
+    device "cpu" and returned as float64 arrays."""
     name, dim = _check_name_dim(name, dim)
     h = float(h)
     spacing = float(spacing)
@@ -404,10 +396,11 @@ def _lattice_samples(name: str, dim: int, h: float, spacing: float):
     device = "cpu" if wp.is_cpu_available() else "cuda:0"
     w = wp.zeros(len(offsets), dtype=float, device=device)
     grad = wp.zeros(len(offsets), dtype=wp.vec3, device=device)
+    lap = wp.zeros(len(offsets), dtype=float, device=device)
     wp.launch(_make_lattice_eval_kernel(name, dim), dim=len(offsets), device=device,
-              inputs=[wp.array(offsets, dtype=wp.vec3, device=device), h, w, grad])
+              inputs=[wp.array(offsets, dtype=wp.vec3, device=device), h, w, grad, lap])
     return (offsets[:, :dim].astype(np.float64), w.numpy().astype(np.float64),
-            grad.numpy()[:, :dim].astype(np.float64))
+            grad.numpy()[:, :dim].astype(np.float64), lap.numpy().astype(np.float64))
 
 
 def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
@@ -418,7 +411,7 @@ def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
     (float32 values, float64 accumulation); only offsets within ``h`` contribute.
     Typical use: particle mass ``m = rho0 / lattice_kernel_sum(...)``.
     """
-    _, w, _ = _lattice_samples(name, dim, h, spacing)
+    _, w, _, _ = _lattice_samples(name, dim, h, spacing)
     return float(np.sum(w))
 
 
@@ -428,7 +421,7 @@ def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> fl
     value is 1; at small h/spacing the lattice sum falls short (0.94 for Wendland C2 at h = 2 dx in 2D), and a gradient
     scaled by its inverse reproduces a linear field's gradient exactly on the resting lattice, as the particle mass
     does for density."""
-    offsets, w, grad = _lattice_samples(name, dim, h, spacing)
+    offsets, w, grad, _ = _lattice_samples(name, dim, h, spacing)
     moment = np.einsum("ia,ia->", offsets, grad) / np.sum(w)  # V0 = 1 / sum_lattice W
     return float(-moment / dim)
 
@@ -441,12 +434,5 @@ def lattice_laplacian_moment(name: str, dim: int, h: float, spacing: float) -> f
     viscosity force as much; its inverse is ``SolverConfig.laplacian_scale``."""
     if kernel_functions(*_check_name_dim(name, dim)).lap_w is None:
         return None
-    offsets, w, _ = _lattice_samples(name, dim, h, spacing)
-    device = "cpu" if wp.is_cpu_available() else "cuda:0"
-    points = np.zeros((len(offsets), 3), dtype=np.float32)
-    points[:, :dim] = offsets
-    lap = wp.zeros(len(offsets), dtype=float, device=device)
-    wp.launch(_make_lattice_laplacian_kernel(name, dim), dim=len(offsets), device=device,
-              inputs=[wp.array(points, dtype=wp.vec3, device=device), float(h), lap])
-    r2 = np.sum(offsets**2, axis=1)
-    return float(np.sum(r2 * lap.numpy().astype(np.float64)) / np.sum(w) / (2 * dim))
+    offsets, w, _, lap = _lattice_samples(name, dim, h, spacing)
+    return float(np.sum(np.sum(offsets**2, axis=1) * lap) / np.sum(w) / (2 * dim))
