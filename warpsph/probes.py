@@ -110,11 +110,11 @@ def probe_pressure(grid_id, positions: wp.array, densities: wp.array, pressures:
     n = points.shape[0]
     p_out = wp.zeros(n, dtype=wp.float32, device=device)
     w_out = wp.zeros(n, dtype=wp.float32, device=device)
+    probe_kernel, g = make_probe_kernel(kernel, dim), wp.vec3(*[float(v) for v in gravity])
     for image in periodic_images(points, periodic_lower, periodic_lengths):
-        wp.launch(make_probe_kernel(kernel, dim), dim=n, device=device,
+        wp.launch(probe_kernel, dim=n, device=device,
                   inputs=[grid_id, positions, densities, pressures, wp.array(image, dtype=wp.vec3, device=device),
-                          float(support_radius), wp.vec3(*[float(g) for g in gravity]),
-                          int(bool(hydrostatic_correction)), p_out, w_out])
+                          float(support_radius), g, int(bool(hydrostatic_correction)), p_out, w_out])
     weights = w_out.numpy().astype(np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         p = p_out.numpy().astype(np.float64) / weights

@@ -792,8 +792,8 @@ class WCSPHSolver:
         The array is read, not copied, at every step: fill it from your own kernel between steps (or inside a captured
         graph). Index i is particle i of the stepped ``State`` (storage order, not id order). Give it
         ``requires_grad=True`` to get d loss / d a_ext from a ``wp.Tape``."""
-        accelerations = checked_external_accelerations(accelerations, self.particle_count, self.model.device)
-        self.external_accelerations = accelerations
+        self.external_accelerations = checked_external_accelerations(accelerations, self.particle_count,
+                                                                     self.model.device)
 
     def compute_density(self, state: State, scratch: StepScratch | None = None) -> None:
         """Phases 1-2 on ``state``: fills state.densities (kg/m^3, summation density only: continuity density is
