@@ -62,7 +62,7 @@ def test_terms_that_are_off_are_not_compiled(dim, listed):
     if not listed:  # the grid-query form: the check itself finds what is there
         assert "wp::hash_grid_query(var_fluid_grid" in acc
     assert not queries_walls(generated_cpu_source(sim.solver._continuity_kernel))
-    assert sim.solver._wall_pressure_kernel is None
+    assert sim.solver._walls is None  # no wall extrapolation pass
     sim.substep()  # and the bare kernels run
 
 
@@ -78,7 +78,7 @@ def test_terms_that_are_on_are_compiled(dim, listed):
     if not listed:  # with the list, wall pairs come from the list's entries instead of a wall-grid query
         assert queries_walls(acc)
         assert queries_walls(generated_cpu_source(sim.solver._continuity_kernel))
-    assert sim.solver._wall_pressure_kernel is not None
+    assert sim.solver._walls is not None
 
 
 def test_wall_impact_pressure_compiled_only_when_on():

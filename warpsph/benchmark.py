@@ -412,8 +412,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--numerics", action="extend", nargs="+", default=[], metavar="NAME=VALUE",
                    help="extra Scene.build keywords for every run (see warpsph.Numerics)")
     p.add_argument("--neighbour-list", default="default", choices=("default", "off", "on", "both"),
-                   help="Numerics.neighbour_list for every row: default (Numerics' choice for the device: on for the "
-                        "CPU, off on CUDA), off (grid queries in every pass), on (one per-step neighbour list), or "
+                   help="Numerics.neighbour_list for every row: default (Numerics' choice: on), off (grid queries in every pass), on (one per-step neighbour list), or "
                         "both (each row twice, list off then on); a Verlet skin comes "
                         "with --numerics neighbour_skin=0.1 (list rows only)")
     p.add_argument("--no-example", action="store_true", help="do not time Warp's example")
@@ -473,7 +472,7 @@ def run(args) -> int:
     if "neighbour_list" in numerics and args.neighbour_list != "default":
         raise ValueError("give the neighbour list either as --neighbour-list or as --numerics neighbour_list=..., "
                          "not both")
-    # "default": Numerics' own choice for the device (None; on for the CPU, off on CUDA)
+    # "default": Numerics' own choice (None: on)
     list_settings = {"default": [None], "off": [False], "on": [True], "both": [False, True]}[args.neighbour_list]
     example = None if args.no_example else load_warp_example()
     rows = []

@@ -195,6 +195,9 @@ def load(path, device=None):
     try:
         scene = scene_from_dict(meta["scene"])
         numerics = dict(meta["numerics"])
+        # files written before Numerics.wall_sums existed summed the walls by the scatter on every device
+        meta["numerics"].setdefault("wall_sums", "scatter")
+        numerics.setdefault("wall_sums", "scatter")
         solver = numerics.pop("solver")
         sim = scene.build(device=device, solver=solver, **numerics)
     except (KeyError, TypeError, ValueError) as e:

@@ -29,6 +29,7 @@ SOLVER_DEFAULTS = {
               "wall_impact_pressure": True},  # holds the 3D dropped column's splashes (docs/stability.md)
 }
 WALL_VELOCITIES = ("adami2012", "rest")
+WALL_SUMS = ("gather", "scatter")
 
 #: default delta of the delta-SPH density diffusion with continuity density (docs/defaults.md)
 DEFAULT_DENSITY_DIFFUSION = 0.1
@@ -72,6 +73,9 @@ class SolverConfig:
     #: the wall impact term (Numerics.wall_impact_pressure): WCSPH's Riemann-solver pressure in the fluid-wall pairs,
     #: DFSPH's density prediction from max(rho, rho0) for particles approaching a wall
     wall_impact_pressure: bool = False
+    #: wall pressures and velocities by the reproducible gather over the walls instead of the fluid's atomic scatter
+    #: (Numerics.wall_sums; ``warpsph.terms.wall_extrapolation``)
+    wall_gather: bool = False
     #: factor on the seed kernel's viscosity Laplacian (1 / ``kernels.lattice_laplacian_moment`` with
     #: ``gradient_correction``, else 1): the resting lattice then gives the continuous second moment, as the gradient
     #: correction does for gradients (2D, h = 2 dx: 1 / 0.85)
@@ -179,10 +183,10 @@ class Numerics:
         neighbour_list: find every fluid particle's fluid and wall neighbours once per substep and let all neighbour
             passes loop over that list (``warpsph/neighbour_list.py``) instead of querying the hash grid in each
             pass. Results are the same (on the CPU bitwise); costs 4 (neighbour_capacity + 2) bytes per fluid
-            particle. None (default): on for CPU devices (measured there: WCSPH substep 0.57x, DFSPH 0.31x the time,
-            docs/speed_log.md), with a ``neighbour_skin`` > 0, and for DFSPH with periodic axes (its only route to
-            the periodic images; False is refused there); else off on CUDA until it is measured on a GPU
-            (``Scene.build`` resolves it).
+            particle. None (default): on (``Scene.build`` resolves it). Measured (docs/speed_log.md): CPU WCSPH
+            substep 0.57x, DFSPH 0.31x the time; H100, 3D dam break with reordering, WCSPH 0.71x (64k fluid) and
+            0.53x (1M), DFSPH 0.51x and 0.73x. DFSPH with periodic axes needs it (its only route to the periodic
+            images; False is refused there).
         neighbour_capacity: neighbour slots (fluid and wall together) per particle of the list; None (default):
             ``neighbour_list.default_capacity`` (52 in 3D and 20 in 2D at h = 2 dx, 1.5 x the lattice sites in a
             ball of radius h). A particle with more neighbours makes the divergence guard raise SimulationDiverged.
@@ -192,6 +196,13 @@ class Numerics:
             those within h. Same pairs as without a skin, in another order (results agree to float32 rounding, not
             bitwise); the skin list costs 4 (K_skin + 2) + 12 bytes more per particle (K_skin: the default capacity
             at (1 + skin) h).
+        wall_sums: how the wall particles' pressures (WCSPH) and no-slip velocities (Adami et al. 2012) are summed
+            from the fluid around them (``warpsph.terms.wall_extrapolation``): ``"gather"`` (one thread per wall
+            particle sums its fluid neighbours in a fixed order: bitwise reproducible on every device) or
+            ``"scatter"`` (each fluid particle adds its share to the walls near it with float atomic adds: cheaper
+            where walls far outnumber the fluid, reproducible on the CPU only, whose threads run in order). None
+            (default): ``"gather"`` on CUDA, so that runs and resumed runs repeat bitwise there, ``"scatter"`` on the
+            CPU (``Scene.build`` resolves it). Both sum the same pairs; results agree to float32 rounding.
     """
 
     solver: str = "wcsph"
@@ -227,6 +238,7 @@ class Numerics:
     neighbour_skin: float = 0.0
     wall_artificial_viscosity: bool | str = True
     wall_impact_pressure: bool | None = None
+    wall_sums: str | None = None
 
     def validated(self, dim: int) -> "Numerics":
         check_choice("solver", self.solver, SOLVERS)
@@ -246,6 +258,8 @@ class Numerics:
                 raise ValueError(f"boundary_density must be 'akinci2012' with solver='dfsph' (walls of rest density "
                                  f"rho0 V_b); got {resolved['boundary_density']!r}")
         check_choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
+        if self.wall_sums is not None:
+            check_choice("wall_sums", self.wall_sums, WALL_SUMS)
         if not (isinstance(self.wall_artificial_viscosity, bool) or self.wall_artificial_viscosity == "normal"):
             raise ValueError(f"wall_artificial_viscosity must be True, False or 'normal'; got "
                              f"{self.wall_artificial_viscosity!r}")

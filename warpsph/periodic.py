@@ -61,6 +61,23 @@ def non_periodic_mask(cfg: SolverConfig) -> wp.vec3:
     return wp.vec3(*[0.0 if a in cfg.periodic_axes else 1.0 for a in range(3)])
 
 
+class PeriodicImages:
+    """Compile-time constants of the periodic images (``warpsph.periodic``) for one ``SolverConfig``.
+
+    Every neighbour loop below runs ``for s in range(image_count(wp.static(images.count)))`` over the query images
+    x_i + image_shift(s) (a loop over the images, not unrolled, so the body is compiled once; s = 0 is the particle
+    itself; a non-periodic scene has count 1 and compiles no shift or test)."""
+
+    def __init__(self, cfg: SolverConfig):
+        self.periodic = bool(cfg.periodic_axes)
+        self.count = 3 ** len(cfg.periodic_axes)
+        self.lengths = wp.vec3(*cfg.periodic_lengths)  # m, 0 on non-periodic axes
+        self.lower = wp.vec3(*cfg.periodic_lower)  # m
+        self.upper = wp.vec3(*cfg.periodic_upper)  # m
+        self.mask = periodic_mask(cfg)  # 1 on periodic axes
+        self.gravity_mask = non_periodic_mask(cfg)  # 0 on periodic axes: no hydrostatic gradient along them
+
+
 @wp.func
 def image_in_reach(x: wp.vec3, lower: wp.vec3, upper: wp.vec3, mask: wp.vec3, h: float) -> bool:
     """Whether the image point ``x`` (m) lies within ``h`` (m) of the periodic box [lower, upper) on every periodic

@@ -244,13 +244,14 @@ class Scene:
         num = Numerics(solver=solver, **numerics).validated(self.dim)
         wp_device = _resolve_device(device)
         periodic_dfsph = bool(self.periodic) and num.solver == "dfsph"  # DFSPH sees periodic images via the list only
-        if num.neighbour_list is None:  # by device: measured to pay on the CPU; not yet measured on CUDA
-            num = dataclasses.replace(num, neighbour_list=bool(num.neighbour_skin > 0.0 or wp_device.is_cpu
-                                                               or periodic_dfsph))
+        if num.neighbour_list is None:  # measured to pay on the CPU and on CUDA (README, docs/speed_log.md)
+            num = dataclasses.replace(num, neighbour_list=True)
         elif periodic_dfsph and not num.neighbour_list:
             raise ValueError(f"neighbour_list=False: solver='dfsph' with periodic axes "
                              f"{[AXIS_NAMES[a] for a in self.periodic]} needs the neighbour list (its grid-query loops "
                              f"have no periodic images); leave neighbour_list unset or True")
+        if num.wall_sums is None:  # by device: reproducible on CUDA, the cheaper scatter on the (in-order) CPU
+            num = dataclasses.replace(num, wall_sums="scatter" if wp_device.is_cpu else "gather")
         if not self.fluid_blocks:
             raise ValueError("build: the scene has no fluid; add one with add_fluid_block(lower, upper)")
 
@@ -361,7 +362,8 @@ class Scene:
             density_diffusion=num.density_diffusion > 0.0, wall_velocity=num.wall_velocity,
             neighbour_list=num.neighbour_list,
             wall_artificial_viscosity=(num.wall_artificial_viscosity if num.alpha > 0.0 else False),
-            wall_impact_pressure=num.wall_impact_pressure, laplacian_scale=laplacian_scale)
+            wall_impact_pressure=num.wall_impact_pressure, wall_gather=num.wall_sums == "gather",
+            laplacian_scale=laplacian_scale)
         coefficients = Coefficients(
             stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),
             kinematic_viscosity=wp.array([self.kinematic_viscosity], dtype=wp.float32, device=wp_device),

@@ -44,7 +44,10 @@ Both solvers are Jacobi iterations of two kernels, with the dt factors folded in
 k_i = dt kappa_i / rho_i (m^(dim+2) kg^-1 s^-1), so one correction kernel serves both:
 v_i -= sum_j m_j (k_i + k_j) grad W_ij + w k_i sum_b Psi_b grad W_ib. The loop runs under ``wp.capture_while`` on a device int flag that a kernel sets from the
 residual and the iteration count (on CPU, and on CUDA outside graph capture, Warp reads the flag on the host each
-iteration; inside a CUDA graph capture it becomes a conditional node).
+iteration; inside a CUDA graph capture it becomes a conditional node). The residual sum_i e_i is accumulated in
+fixed point (int64 steps of eta / 2^20, eta the solver's threshold on the mean) so that its
+atomic adds give the same sum in any order: the iteration counts, and with them the run, repeat bitwise on CUDA
+(``RESIDUAL_STEPS_PER_THRESHOLD``, ``residual_cap``).
 
 Warm start (2017 Sec. 4.3; SPlisHSPlasH keeps half): each solver starts from 0.5 x the total stiffness it applied
 in the previous step (the density solver's rescaled by min(dt / dt_prev, 1): its pressure, not its impulse, carries over),
@@ -75,10 +78,10 @@ from ..neighbour_list import NeighbourList, default_capacity, entry_functions
 from ..periodic import periodic_mask, wrap_into_box
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity
+from ..terms.wall_extrapolation import WallExtrapolation, wall_velocity_mirrored
 from ..timestep import Clock, make_displacement_time_step_kernel
 from .step_checks import check_dt, check_states, checked_external_accelerations
-from .wcsph import (clamp_into_domain, domain_box, make_wall_pressure_finish_kernel, make_wall_pressure_kernel,
-                    no_velocity_into_wall)
+from .wcsph import clamp_into_domain, domain_box, no_velocity_into_wall
 
 #: neighbours (fluid and wall, self excluded) below which a particle sits out the divergence solve, as a fraction of
 #: the full lattice neighbourhood: SPlisHSPlasH's 20 (3D) and 7 (2D) at h = 2 dx, whose lattices have 26 and 8
@@ -192,13 +195,36 @@ def make_density_factor_kernel(cfg: SolverConfig):
     return density_factor
 
 
+#: steps of the fixed-point residual per threshold eta (the mean error is resolved to eta / 2^20)
+RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
+
+
+def residual_cap(particle_count: int) -> float:
+    """The largest e_i / eta one particle adds to the fixed-point residual: 2^42 / N, so that N particles at the
+    cap sum to 2^62 steps, inside int64. Only a diverged particle reaches it (N = 1e8: 4.4e4 eta, 22 rho0 of
+    compression at the default density tolerance); it then adds cap / N to the mean instead of e_i / N."""
+    return float(2 ** 42) / float(max(int(particle_count), 1))
+
+
+@wp.func
+def residual_threshold(tolerance: float, dt_reference: float, per_time: int) -> float:
+    """eta of the stop criterion: ``tolerance`` (kg/m^3), or tolerance / dt_reference (kg/m^3/s) for the divergence
+    solve (``per_time`` != 0) once a previous step exists."""
+    eta = tolerance
+    if per_time != 0:
+        if dt_reference > 0.0:
+            eta = tolerance / dt_reference
+    return eta
+
+
 @functools.cache
 def make_source_kernel(cfg: SolverConfig, divergence: bool):
     """The residual pass of one iteration: D rho_i/Dt = sum_j m_j v_ij . grad W_ij + sum_b Psi_b v_i . grad W_ib
     (Eq. 5) and the velocity-level stiffness k_i = dt kappa_i / rho_i, with
       divergence (Alg. 2, Eq. 9):  e_i = max(D rho_i/Dt, 0) (0 for deficient neighbourhoods), k_i = e_i alpha_i / rho_i
       density (Alg. 3, Eqs. 11-12): e_i = max(rho_i + dt D rho_i/Dt - rho0, 0),            k_i = e_i alpha_i / (dt rho_i)
-    and sum_i e_i added to ``residual_sum`` (kg/m^3/s resp. kg/m^3). With ``cfg.wall_impact_pressure`` (this
+    and sum_i e_i added to ``residual_sum`` in fixed point: int64 steps of eta / 2^20 with e_i / eta capped at
+    ``residual_cap`` (integer adds, so the sum does not depend on their order). With ``cfg.wall_impact_pressure`` (this
     library's addition, not in the paper) a particle approaching the walls (their part of D rho_i/Dt, sum_b Psi_b
     v_i . grad W_ib, is > 0) starts the density prediction from max(rho_i, rho0): a deficient (splashed) particle
     then resists its approach, which the summation density alone lets through until it is inside the wall layer
@@ -228,7 +254,9 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         dt: wp.array(dtype=wp.float32),  # (1,), s
         active: wp.array(dtype=wp.int32),  # (1,), 0: the step is a no-op
         stiffness: wp.array(dtype=wp.float32),  # out, k_i, (N,)
-        residual_sum: wp.array(dtype=wp.float32),  # (1,), atomic add of e_i
+        residual_sum: wp.array(dtype=wp.int64),  # (1,), atomic add of e_i in steps of eta / 2^20
+        tolerance: float,  # kg/m^3: eta (density) or eta dt_reference (divergence), see residual_threshold
+        cap: float,  # the largest e_i / eta added (residual_cap)
         entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
@@ -293,7 +321,9 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     error = wp.max(rho_start + step * rate - rest_density, 0.0)
                     k_i = error * factors[i] / (step * rho_i)
         stiffness[i] = k_i
-        wp.atomic_add(residual_sum, 0, error)
+        eta = residual_threshold(tolerance, step, wp.static(int(divergence)))  # the divergence pass's dt is dt_prev
+        steps = wp.min(error / eta, cap) * RESIDUAL_STEPS_PER_THRESHOLD
+        wp.atomic_add(residual_sum, 0, wp.int64(steps + 0.5))
 
     return source_pass
 
@@ -397,7 +427,7 @@ def warm_start_stiffness(
 
 @wp.kernel
 def solver_condition(
-    residual_sum: wp.array(dtype=wp.float32),  # (1,), sum_i e_i; read, then zeroed for the next pass
+    residual_sum: wp.array(dtype=wp.int64),  # (1,), sum_i e_i in steps of eta / 2^20; read, then zeroed
     particle_count: int,
     tolerance: float,  # kg/m^3 (density) or kg/m^3 (divergence: divided by dt_reference below)
     dt_reference: wp.array(dtype=wp.float32),  # (1,), s: eta = tolerance / dt_reference when per_time != 0
@@ -413,14 +443,12 @@ def solver_condition(
     """Loop condition of Algs. 2-3: iterate while (mean error > eta or iterations < min) and iterations < max."""
     n = iterations[0] + increment
     iterations[0] = n
-    average = residual_sum[0] / float(particle_count)
-    residual_sum[0] = 0.0
+    eta = residual_threshold(tolerance, dt_reference[0], per_time)
+    average = float(wp.float64(residual_sum[0]) * wp.float64(eta)
+                    / (wp.float64(RESIDUAL_STEPS_PER_THRESHOLD) * wp.float64(particle_count)))
+    residual_sum[0] = wp.int64(0)
     if active[0] != 0:
         average_error[0] = average
-    eta = tolerance
-    if per_time != 0:
-        if dt_reference[0] > 0.0:
-            eta = tolerance / dt_reference[0]
     go = int(0)
     if active[0] != 0 and n < max_iterations:
         if n < min_iterations or average > eta:
@@ -453,11 +481,6 @@ def step_activity_clock(end_time: wp.array(dtype=wp.float64), time: wp.array(dty
 @wp.kernel
 def step_activity_fixed(dt: wp.array(dtype=wp.float32), active: wp.array(dtype=wp.int32)):
     active[0] = wp.where(dt[0] > 0.0, 1, 0)
-
-
-def wall_velocity_mirrored(cfg: SolverConfig) -> bool:
-    """Whether the viscous wall term sees Adami et al. 2012's mirrored wall velocity (phase 5a)."""
-    return cfg.has_boundary and cfg.physical_viscosity and cfg.wall_velocity == "adami2012"
 
 
 @functools.cache
@@ -697,7 +720,8 @@ class DFSPHSolver:
         self._dt_fixed = zeros(1, wp.float32)
         self._dt_previous = wp.array([n.max_dt], dtype=wp.float32, device=device)
         self._active = zeros(1, wp.int32)
-        self._residual_sum = zeros(1, wp.float32)
+        self._residual_sum = zeros(1, wp.int64)  # fixed point: steps of eta / 2^20 (make_source_kernel)
+        self._residual_cap = residual_cap(N)
         self._keep_going = zeros(1, wp.int32)
         self._iterations = zeros(1, wp.int32)  # corrections of the solve in progress
         for name in ("density", "divergence"):
@@ -713,13 +737,11 @@ class DFSPHSolver:
         self._density_source_kernel = make_source_kernel(cfg, False)
         self._correction_kernel = make_correction_kernel(cfg)
         self._nonpressure_kernel = make_nonpressure_kernel(cfg)
-        # 5a: the walls' mirrored no-slip velocity (Adami et al. 2012) from WCSPH's Shepard scatter of the fluid's
-        # velocities onto the wall particles, without its pressure sums (the finish pass reads the zero sums as p = 0)
-        self._wall_velocity_kernels = None
+        # 5a: the walls' mirrored no-slip velocity (Adami et al. 2012) from WCSPH's Shepard average of the fluid's
+        # velocities around each wall particle (warpsph.terms.wall_extrapolation), without its pressure sums (the
+        # scatter's finish pass reads the zero pressure sum as p = 0 into an unused array)
         nb = model.boundary_count if wall_velocity_mirrored(cfg) else 0
-        if nb:
-            self._wall_velocity_kernels = (make_wall_pressure_kernel(cfg, pressures=False),
-                                           make_wall_pressure_finish_kernel(cfg))
+        self._walls = WallExtrapolation(cfg, nb, device, pressures=False) if nb else None
         self._wall_weight, self._wall_pressure_sum, self._wall_pressures = (zeros(nb, wp.float32) for _ in range(3))
         self._wall_velocity_sum, self.boundary_velocities = zeros(nb, wp.vec3), zeros(nb, wp.vec3)
         self._drift_kernel = make_drift_kernel(cfg)
@@ -822,7 +844,7 @@ class DFSPHSolver:
         source_inputs = [self.grid.id, state.positions, velocities, state.masses, state.densities, self.factors,
                          self.neighbour_counts, self.min_neighbours, bgrid, bpos, bvol, m.support_radius,
                          m.gradient_scale, m.rest_density, dt_source, self._active, self.stiffness, self._residual_sum,
-                         *self._list_args]
+                         tolerance, self._residual_cap, *self._list_args]
         correction_inputs = [self.grid.id, state.positions, state.masses, self.stiffness, bgrid, bpos, bvol,
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
                              *self._list_args]
@@ -901,18 +923,12 @@ class DFSPHSolver:
         # 5: non-pressure accelerations (5a: the mirrored wall velocity they see)
         bgrid, bpos, bvol = self._boundary_args()
         c = m.coefficients
-        if self._wall_velocity_kernels is not None:
-            scatter, finish = self._wall_velocity_kernels
-            for a in (self._wall_weight, self._wall_velocity_sum):  # the pressure sum stays 0
-                a.zero_()
-            wp.launch(scatter, dim=N, device=m.device,
-                      inputs=[self.grid.id, state_in.positions, state_in.densities, state_in.pressures, bgrid,
-                              m.boundary_positions, m.support_radius, c.gravity, self._wall_weight,
-                              self._wall_pressure_sum, velocities, self._wall_velocity_sum,
-                              self._list_args[0], self._list_args[2]])
-            wp.launch(finish, dim=m.boundary_count, device=m.device,
-                      inputs=[self._wall_weight, self._wall_pressure_sum, self._wall_velocity_sum,
-                              self._wall_pressures, self.boundary_velocities])
+        if self._walls is not None:
+            self._walls.launch(self.grid.id, state_in.positions, state_in.densities, state_in.pressures, velocities,
+                               bgrid, m.boundary_positions, m.support_radius, c.gravity,
+                               (self._wall_weight, self._wall_pressure_sum, self._wall_velocity_sum),
+                               self._wall_pressures, self.boundary_velocities, self._list_args[0],
+                               self._list_args[2])
         self.max_speed.zero_()
         self.max_acceleration.zero_()
         wp.launch(self._nonpressure_kernel, dim=N, device=m.device,

@@ -32,29 +32,13 @@ from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
-from ..periodic import image_count, image_in_reach, image_shift, non_periodic_mask, periodic_mask, wrap_into_box
+from ..periodic import PeriodicImages, image_count, image_in_reach, image_shift, wrap_into_box
 from ..state import State
 from ..terms.density_diffusion import density_diffusion_molteni2009
 from ..terms.viscosity import make_pair_viscosity
+from ..terms.wall_extrapolation import WallExtrapolation
 from ..timestep import Clock, make_time_step_kernel
 from .step_checks import check_dt, check_states, checked_external_accelerations
-
-
-class PeriodicImages:
-    """Compile-time constants of the periodic images (``warpsph.periodic``) for one ``SolverConfig``.
-
-    Every neighbour loop below runs ``for s in range(image_count(wp.static(images.count)))`` over the query images
-    x_i + image_shift(s) (a loop over the images, not unrolled, so the body is compiled once; s = 0 is the particle
-    itself; a non-periodic scene has count 1 and compiles no shift or test)."""
-
-    def __init__(self, cfg: SolverConfig):
-        self.periodic = bool(cfg.periodic_axes)
-        self.count = 3 ** len(cfg.periodic_axes)
-        self.lengths = wp.vec3(*cfg.periodic_lengths)  # m, 0 on non-periodic axes
-        self.lower = wp.vec3(*cfg.periodic_lower)  # m
-        self.upper = wp.vec3(*cfg.periodic_upper)  # m
-        self.mask = periodic_mask(cfg)  # 1 on periodic axes
-        self.gravity_mask = non_periodic_mask(cfg)  # 0 on periodic axes: no hydrostatic gradient along them
 
 
 @functools.cache
@@ -177,126 +161,6 @@ def make_pressure_kernel(cfg: SolverConfig):
         pressures[i] = p
 
     return pressure_pass
-
-
-@functools.cache
-def make_wall_pressure_kernel(cfg: SolverConfig, pressures: bool = True):
-    """Phase 2b: wall particle pressures extrapolated from the fluid around them (Adami, Hu & Adams 2012, Eq. 27,
-    walls at rest): p_k = (sum_f p_f W_kf + g . sum_f rho_f (x_k - x_f) W_kf) / sum_f W_kf, clamped at >= 0.
-    A wall particle with no fluid nearby (e.g. above the free surface) gets p_k = 0, so it pushes nothing.
-
-    Launched over the fluid, not the walls (which outnumber the fluid about 10:1 in a tank, most of them far from
-    any fluid): each fluid particle f adds W_kf and (p_f + rho_f g . (x_k - x_f)) W_kf to the two sums of every wall
-    particle k within h (atomic adds); ``wall_pressure_finish`` then divides. The order of the atomic adds varies on
-    CUDA, so wall pressures may differ between runs by float rounding (on the CPU they are reproducible).
-    On periodic axes the walls are found through the fluid particle's periodic images and gravity's component is dropped (no
-    hydrostatic gradient along a periodic axis).
-    With ``cfg.wall_velocity == "adami2012"`` (and physical viscosity on) the same Shepard weights give the wall
-    particle's no-slip velocity for the viscous term, Adami et al. 2012, Eqs. 22-23 with walls at rest:
-    v_k = -sum_f v_f W_kf / sum_f W_kf (the fluid velocity mirrored through the wall surface; 0 with no fluid near),
-    scattered as a third sum. ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity;
-    ``wall_pressure_sum`` is then not touched)."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
-    im = PeriodicImages(cfg)
-    mirrored_velocity = cfg.physical_viscosity and cfg.wall_velocity == "adami2012"
-    ef = entry_functions(cfg)
-
-    @wp.func(module="unique")
-    def wall_pressure_pair(k: int, x_kq: wp.vec3, r: float, h: float, p_i: float, rho_g: wp.vec3, v_i: wp.vec3,
-                           wall_weight: wp.array(dtype=wp.float32), wall_pressure_sum: wp.array(dtype=wp.float32),
-                           wall_velocity_sum: wp.array(dtype=wp.vec3)):
-        """Fluid particle i's share of wall particle k's sums (x_kq = x_k - x_i in m, r = |x_kq| < h)."""
-        w = wp.static(kf.w)(r, h)
-        wp.atomic_add(wall_weight, k, w)
-        if wp.static(pressures):
-            wp.atomic_add(wall_pressure_sum, k, (p_i + wp.dot(rho_g, x_kq)) * w)
-        if wp.static(mirrored_velocity):
-            wp.atomic_add(wall_velocity_sum, k, w * v_i)
-
-    @wp.kernel(module="unique")
-    def wall_pressure_scatter(
-        fluid_grid: wp.uint64,
-        positions: wp.array(dtype=wp.vec3),  # m, (N,)
-        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
-        pressures: wp.array(dtype=wp.float32),  # Pa, (N,)
-        boundary_grid: wp.uint64,
-        boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
-        h: float,  # support radius, m
-        gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
-        wall_weight: wp.array(dtype=wp.float32),  # in/out, sum_f W_kf, 1/m^dim, (Nb,), zero on entry
-        wall_pressure_sum: wp.array(dtype=wp.float32),  # in/out, Pa/m^dim, (Nb,), zero on entry
-        velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
-        wall_velocity_sum: wp.array(dtype=wp.vec3),  # in/out, sum_f v_f W_kf, m/s/m^dim, (Nb,), zero on entry
-                                                     # (adami2012 wall velocity with physical viscosity only)
-        entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
-        wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
-    ):
-        tid = wp.tid()
-        i = wp.hash_grid_point_id(fluid_grid, tid)
-        x_i = positions[i]
-        p_i = pressures[i]
-        g = gravity[0]
-        if wp.static(im.periodic):
-            g = wp.cw_mul(g, wp.static(im.gravity_mask))
-        rho_g = densities[i] * g
-        v_i = wp.vec3(0.0)
-        if wp.static(mirrored_velocity):
-            v_i = velocities[i]
-        if wp.static(cfg.neighbour_list):
-            last = entries.shape[0] - 1
-            for n in range(wall_counts[i]):
-                e = entries[last - n, i]
-                k = wp.static(ef.index)(e)
-                x_kq = boundary_positions[k] - wp.static(ef.query)(e, x_i)
-                wall_pressure_pair(k, x_kq, wp.length(x_kq), h, p_i, rho_g, v_i, wall_weight,
-                                   wall_pressure_sum, wall_velocity_sum)
-            return
-        for s in range(image_count(wp.static(im.count))):
-            x_q = x_i
-            reach = bool(True)
-            if wp.static(im.periodic):
-                if s > 0:
-                    x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                    reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-            if reach:
-                for k in wp.hash_grid_query(boundary_grid, x_q, h):
-                    x_kq = boundary_positions[k] - x_q
-                    r = wp.length(x_kq)
-                    if r < h:
-                        wall_pressure_pair(k, x_kq, r, h, p_i, rho_g, v_i, wall_weight, wall_pressure_sum,
-                                           wall_velocity_sum)
-
-    return wall_pressure_scatter
-
-
-@functools.cache
-def make_wall_pressure_finish_kernel(cfg: SolverConfig):
-    """Phase 2b, second half: p_k = max(sum / weight, 0) and, with the adami2012 wall velocity, v_k = -v_sum / weight;
-    0 with no fluid within h. The sums are left as they are (the step zeroes them before the scatter), so that
-    wp.Tape's backward replay of this kernel sees them."""
-    mirrored_velocity = cfg.physical_viscosity and cfg.wall_velocity == "adami2012"
-
-    @wp.kernel(module="unique")
-    def wall_pressure_finish(
-        wall_weight: wp.array(dtype=wp.float32),  # in, sum_f W_kf, 1/m^dim, (Nb,)
-        wall_pressure_sum: wp.array(dtype=wp.float32),  # in, Pa/m^dim, (Nb,)
-        wall_velocity_sum: wp.array(dtype=wp.vec3),  # in, m/s/m^dim, (Nb,)
-        boundary_pressures: wp.array(dtype=wp.float32),  # out, Pa, (Nb,)
-        boundary_velocities: wp.array(dtype=wp.vec3),  # out, m/s, (Nb,) (adami2012 wall velocity only)
-    ):
-        k = wp.tid()
-        weight = wall_weight[k]
-        p_k = float(0.0)
-        v_k = wp.vec3(0.0)
-        if weight > 0.0:
-            p_k = wp.max(wall_pressure_sum[k] / weight, 0.0)
-            if wp.static(mirrored_velocity):
-                v_k = -wall_velocity_sum[k] / weight
-        boundary_pressures[k] = p_k
-        if wp.static(mirrored_velocity):
-            boundary_velocities[k] = v_k
-
-    return wall_pressure_finish
 
 
 @functools.cache
@@ -770,9 +634,7 @@ class WCSPHSolver:
         continuity = cfg.density == "continuity"
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
-        self._wall_pressure_kernel = make_wall_pressure_kernel(cfg) if model.boundary_count else None
-        self._wall_pressure_finish_kernel = make_wall_pressure_finish_kernel(cfg) if model.boundary_count else None
-        self._mirrored_wall_velocity = cfg.physical_viscosity and cfg.wall_velocity == "adami2012"
+        self._walls = WallExtrapolation(cfg, model.boundary_count, device) if model.boundary_count else None
         self._acceleration_kernel = make_acceleration_kernel(cfg)
         self._integrate_kernel = make_integrate_kernel(cfg)
         self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
@@ -852,18 +714,11 @@ class WCSPHSolver:
         c = m.coefficients
         s = scratch or self.scratch
         bgrid, bpos, bvol = self._boundary_args()
-        if self._wall_pressure_kernel is not None:
-            s.wall_weight.zero_()
-            s.wall_pressure_sum.zero_()
-            if self._mirrored_wall_velocity:
-                s.wall_velocity_sum.zero_()
-            wp.launch(self._wall_pressure_kernel, dim=state.particle_count, device=m.device,
-                      inputs=[s.grid.id, state.positions, state.densities, state.pressures, bgrid,
-                              m.boundary_positions, m.support_radius, c.gravity, s.wall_weight, s.wall_pressure_sum,
-                              state.velocities, s.wall_velocity_sum, *self._list_args(s)[::2]])
-            wp.launch(self._wall_pressure_finish_kernel, dim=m.boundary_count, device=m.device,
-                      inputs=[s.wall_weight, s.wall_pressure_sum, s.wall_velocity_sum, s.boundary_pressures,
-                              s.boundary_velocities])
+        if self._walls is not None:
+            self._walls.launch(s.grid.id, state.positions, state.densities, state.pressures, state.velocities, bgrid,
+                               m.boundary_positions, m.support_radius, c.gravity,
+                               (s.wall_weight, s.wall_pressure_sum, s.wall_velocity_sum), s.boundary_pressures,
+                               s.boundary_velocities, *self._list_args(s)[::2])
         s.max_speed.zero_()
         s.max_acceleration.zero_()
         wp.launch(self._acceleration_kernel, dim=state.particle_count, device=m.device,

@@ -1,0 +1,140 @@
+"""The two forms of the wall extrapolation (warpsph.terms.wall_extrapolation): the gather over the wall particles
+gives the scatter's wall pressures and no-slip velocities, and runs repeat bitwise on every device (on CUDA that is
+what the gather and the fixed-point DFSPH residual are for)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warpsph as ws
+from warpsph.terms.wall_extrapolation import WallExtrapolation
+from warpsph.validation import poiseuille
+
+#: wall pressures of the two forms agree to this fraction of the largest wall pressure (float32 sums of ~50 terms
+#: in another order; a missing term, e.g. the hydrostatic g . x_kf part, is rho0 g dx / p_max ~ 5 % here)
+PRESSURE_RTOL = 1.0e-5
+
+
+def dam_break(dim, **numerics):
+    """A column of 8 x 16 (x 4) particles, dx = 1.25 cm, with viscosity, so that both wall sums are live."""
+    dx = 0.0125
+    scene = ws.Scene(dim=dim, spacing=dx, kinematic_viscosity=1.0e-3)
+    depth = (4 * dx,) if dim == 3 else ()
+    scene.add_tank((0.0, 0.0) + (0.0,) * (dim - 2), (0.4, 0.3) + depth)
+    scene.add_fluid_block((0.0, 0.0) + (0.0,) * (dim - 2), (0.1, 0.2) + depth)
+    return scene, numerics
+
+
+def channel(**numerics):
+    """The Poiseuille channel, periodic along x: the walls near the periodic faces see fluid only through images."""
+    return poiseuille.make_scene(10), {"alpha": 0.0, "c0": poiseuille.speed_of_sound(poiseuille.steady_max_speed()),
+                                       **numerics}
+
+
+CASES = {
+    "wcsph-2d": lambda: dam_break(2),
+    "wcsph-2d-grid": lambda: dam_break(2, neighbour_list=False),
+    "wcsph-3d": lambda: dam_break(3),
+    "wcsph-periodic": lambda: channel(),
+    "dfsph-2d": lambda: dam_break(2, solver="dfsph"),
+    "dfsph-periodic": lambda: channel(solver="dfsph"),
+}
+
+
+def wall_values(sim, form):
+    """The wall pressures (Pa, (Nb,); None for DFSPH) and velocities (m/s, (Nb, 3)) that ``form`` computes from the
+    simulation's current state, on the grid and neighbour list that the solver's density phase builds there."""
+    solver, m, state = sim.solver, sim.model, sim.state
+    cfg = dataclasses.replace(m.config, wall_gather=form == "gather")
+    wcsph = isinstance(solver, ws.WCSPHSolver)
+    solver.compute_density(state)
+    if wcsph:
+        grid, (entries, _, wall_counts) = solver.scratch.grid, solver._list_args(solver.scratch)
+    else:
+        grid, (entries, _, wall_counts) = solver.grid, solver._list_args
+    nb = m.boundary_count
+    sums = (wp.zeros(nb, dtype=wp.float32, device=m.device), wp.zeros(nb, dtype=wp.float32, device=m.device),
+            wp.zeros(nb, dtype=wp.vec3, device=m.device))
+    pressures = wp.zeros(nb, dtype=wp.float32, device=m.device)
+    velocities = wp.zeros(nb, dtype=wp.vec3, device=m.device)
+    walls = WallExtrapolation(cfg, nb, m.device, pressures=wcsph)
+    assert walls.gather == (form == "gather")
+    walls.launch(grid.id, state.positions, state.densities, state.pressures, state.velocities, m.boundary_grid.id,
+                 m.boundary_positions, m.support_radius, m.coefficients.gravity, sums, pressures, velocities, entries,
+                 wall_counts)
+    return (pressures.numpy() if wcsph else None), velocities.numpy()
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_gather_gives_the_scatters_wall_values(device, case):
+    """From one state (0.03 s into the run, so the fluid moves along the walls): the gather's wall pressures
+    (WCSPH) and no-slip velocities are the scatter's to float32 rounding, on the same grid and list; the walls carry
+    real values (pressure, a live mirrored velocity)."""
+    scene, numerics = CASES[case]()
+    sim = scene.build(device=device, **numerics)
+    if case.endswith("periodic"):  # start the channel flowing, unevenly along x: a wall particle that missed the
+        # fluid's images across the periodic face would then average another velocity
+        v = sim.state.velocities.numpy()
+        x, y = sim.state.positions.numpy()[:, 0], sim.state.positions.numpy()[:, 1]
+        v[:, 0] = (0.02 * y * (poiseuille.CHANNEL_WIDTH - y) / poiseuille.CHANNEL_WIDTH ** 2
+                   * (1.0 + 0.5 * np.sin(2.0 * np.pi * x / poiseuille.PERIODIC_LENGTH)))
+        sim.state.velocities.assign(v)
+    sim.advance_to(0.03)
+    p_s, v_s = wall_values(sim, "scatter")
+    p_g, v_g = wall_values(sim, "gather")
+    if p_s is not None:
+        assert p_s.max() > (0.0 if case.endswith("periodic") else 100.0)  # Pa: the walls hold the column up
+        np.testing.assert_allclose(p_g, p_s, rtol=0.0, atol=PRESSURE_RTOL * p_s.max())
+    speed = np.abs(v_s).max()
+    assert speed > 0.05 * np.abs(sim.velocities()).max()  # the mirrored velocity is live
+    np.testing.assert_allclose(v_g, v_s, rtol=0.0, atol=1.0e-5 * speed)
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_runs_repeat_bitwise(device, solver):
+    """The same run twice on one device gives the same bits (with the device's default wall sums: the gather on
+    CUDA, whose float atomics would otherwise add in a varying order; DFSPH's residual in fixed point)."""
+    runs = []
+    for _ in range(2):
+        scene, numerics = dam_break(2, solver=solver)
+        sim = scene.build(device=device, **numerics)
+        sim.advance_to(0.1)
+        runs.append(sim)
+    a, b = runs
+    assert a.substeps == b.substeps and a.substeps > 10
+    np.testing.assert_array_equal(a.positions(), b.positions())
+    np.testing.assert_array_equal(a.velocities(), b.velocities())
+    np.testing.assert_array_equal(a.pressures(), b.pressures())
+    if solver == "dfsph":
+        assert a.solver_iterations() == b.solver_iterations()
+
+
+def test_wall_sums_default_by_device_and_bad_value():
+    scene, _ = dam_break(2)
+    assert scene.build(device="cpu").model.numerics.wall_sums == "scatter"
+    assert not scene.build(device="cpu").model.config.wall_gather
+    assert scene.build(device="cpu", wall_sums="gather").model.config.wall_gather
+    with pytest.raises(ValueError, match="wall_sums must be one of 'gather', 'scatter'"):
+        scene.build(device="cpu", wall_sums="atomic")
+
+
+def test_checkpoint_from_before_wall_sums_resumes_with_the_scatter(tmp_path):
+    """A file whose numerics lack wall_sums (written before it existed) resumes with the scatter it was run with."""
+    scene, _ = dam_break(2)
+    sim = scene.build(device="cpu", wall_sums="scatter")
+    sim.advance_to(0.02)
+    path = sim.save(tmp_path / "new.npz")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    del meta["numerics"]["wall_sums"]
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "old.npz", **arrays)
+    resumed = ws.Simulation.load(tmp_path / "old.npz", device="cpu")
+    assert resumed.model.numerics.wall_sums == "scatter" and not resumed.model.config.wall_gather
+    sim.advance_to(0.04)
+    resumed.advance_to(0.04)
+    np.testing.assert_array_equal(sim.positions(), resumed.positions())
