@@ -405,7 +405,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=float, nargs="+", default=None,
                    help="fluid particle counts (default: CUDA 1e4 1e5 1e6 1e7, CPU 1e4 1e5)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default CUDA 50, CPU 10)")
-    p.add_argument("--warmup", type=int, default=3, help="untimed substeps before timing (default 3)")
+    p.add_argument("--warmup", type=int, default=20,
+                   help="untimed substeps before timing (default 20: past the first reordering into cell order, "
+                        "without which the neighbour list's writes scatter: 1e6 on an H100, list 4.1 ms after 3 "
+                        "substeps, 1.8 ms after 25)")
     p.add_argument("--support-ratios", default="default,2",
                    help="comma-separated h/dx values; 'default' is Numerics' default (default: default,2)")
     p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")

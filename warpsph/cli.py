@@ -407,8 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar or Warp messages")
     graphs = run.add_mutually_exclusive_group()
     graphs.add_argument("--frame-graphs", dest="frame_graphs", action="store_const", const=True, default=None,
-                        help="replay captured graphs of substeps (Simulation.frame_graphs = True; default: on for "
-                             "WCSPH on CUDA, off on the CPU and for DFSPH)")
+                        help="replay captured graphs of substeps (Simulation.frame_graphs = True; default: on on CUDA, "
+                             "off on the CPU)")
     graphs.add_argument("--no-frame-graphs", dest="frame_graphs", action="store_const", const=False,
                         help="launch every substep's kernels from Python instead of replaying captured graphs of "
                              "substeps (Simulation.frame_graphs = False; for comparison and debugging)")

@@ -85,8 +85,9 @@ class Simulation:
             parity, so no kernel is launched from Python. The clock, the divergence guard and the reordering run as
             in the plain path (per batch); a retry's halved factors re-capture. Results equal the plain path's but
             for the reordering points (every reorder_every substeps, rounded to a batch). If a capture or launch
-            fails the simulation warns and continues without graphs. Default: True for WCSPH on CUDA; False on the
-            CPU (measured no faster there) and for DFSPH (its captured solver loops have not run on a GPU yet).
+            fails the simulation warns and continues without graphs. Default: True on CUDA (H100, 3D dam break,
+            steady state: WCSPH 0.89x at 64k fluid particles, DFSPH 0.95x, both 1.0x at 1M; DFSPH's Pareto runs
+            0.7-0.8x at 4k-32k, where launches dominate); False on the CPU (measured no faster there).
 
     Checkpoints: ``save(path)`` and ``Simulation.load(path)``; see ``warpsph.checkpoint`` for what is and is not
     restored.
@@ -118,7 +119,7 @@ class Simulation:
         self.cfl_halvings = 0
         # on by default where graph replay of substeps was measured on a GPU (WCSPH on an H100); DFSPH's captured
         # solver loops (conditional nodes) have not run on CUDA yet, so there it is opt-in
-        self.frame_graphs = wp.get_device(model.device).is_cuda and model.numerics.solver == "wcsph"
+        self.frame_graphs = wp.get_device(model.device).is_cuda
         self._frame_graphs = {}  # ids of what a capture bakes in -> (graph, those objects)
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of
         #: substeps; 0 in a healthy run: the wall particles keep the fluid about dx/2 outside an obstacle)
