@@ -55,7 +55,7 @@ def test_short_run_reports_the_validation_case_measurement(tmp_path):
         expected = abs(run.front[0] / db.A - front[0, 1]) / front[0, 1]
         assert float(r["front_error"]) == pytest.approx(expected, rel=1e-6)
         assert math.isnan(float(r["height_error"]))  # the first height point (tau = 0.56) lies after T = 0.5
-    assert float(rows["dfsph/10"]["density_iterations_per_substep"]) >= 2.0  # min_iterations
+    assert float(rows["dfsph/10"]["density_iterations_per_substep"]) >= 1.0  # the density solve works (~4)
     tables = pareto.markdown_tables(pareto.read_rows(tmp_path / "pareto.csv"))  # what --table prints
     comparison, points = tables.split("\n\n")
     wcsph_err = float(rows["default/10"]["front_error"])

@@ -171,7 +171,7 @@ def test_dam_break_2d_level0_dfsph():
     assert set(res) == {"dam_break_2d_front[dfsph]", "dam_break_2d_height[dfsph]"}
     for r in res.values():
         assert r.details["numerics"] == DFSPH and r.details["clamped"] == 0
-        assert r.details["iterations_per_substep"]["density"] >= 2.0  # min_iterations
+        assert r.details["iterations_per_substep"]["density"] >= 1.0  # the density solve works (measured ~4)
         assert r.passed, (r.case, r.value, r.tolerance)
 
 
@@ -206,19 +206,22 @@ def test_hydrostatic_level0_dfsph(dim):
 
 
 def test_poiseuille_level0_dfsph():
-    """DFSPH on the validation's Poiseuille channel (20 across, t <= 1 s): the start-up holds (the first four sample
-    times within 0.5 % of v_max, as WCSPH), and the case's 1 % is reported, not asserted: with Wendland C2 the
-    sheared lattice reads as compressed, the density solve pushes the rows apart and the error grows to ~4 % at
-    t = 1 s (docs/dfsph.md). It xfails with its value until that is mended."""
+    """DFSPH on the validation's Poiseuille channel (20 across, t <= 1 s) within the case's 1 %, and no transverse
+    motion (|v_y| < 1 % of v_max at t = 1 s). With SPlisHSPlasH's 2 forced density iterations (min_iterations=2,
+    this library's default until session 8) the forced corrections pushed the sheared rows apart (Wendland C2 reads
+    the sheared lattice as compressed): 4.05 % at t = 1 s and |v_y| 9.6 % of v_max; that form must still fail, so
+    the test sees the difference (docs/dfsph.md, departure 8)."""
     from warpsph.validation import poiseuille
 
     (result,) = poiseuille.run(level=0, device="cpu", numerics=DFSPH)
     errors = result.details["rms_error_over_vmax"]
     assert all(e < 0.005 for e in errors[:4]), errors
     assert result.details["clamped"] == 0
-    if not result.passed:
-        pytest.xfail(f"DFSPH Poiseuille at 20 across: largest RMS / v_max {result.value:.4f} > 0.01 (Wendland C2 "
-                     f"shear reads as compression)")
+    assert result.passed, (result.value, errors)
+    run = poiseuille.simulate(20, device="cpu", solver="dfsph")
+    assert run["samples"][-1]["max_abs_vy"] < 0.01
+    forced = poiseuille.simulate(20, device="cpu", solver="dfsph", min_iterations=2)
+    assert forced["samples"][-1]["rms_error"] > 0.01  # what the forced iterations did
 
 
 def test_validation_numerics_are_checked():

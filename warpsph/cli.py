@@ -236,7 +236,7 @@ def cmd_run(args) -> int:
         print(f"{PROG}: {args.scene}: {sim.fluid_count} particles, {sim.model.boundary_count} boundary particles "
               f"on {sim.model.device}; {duration:g} s at {fps:g} fps -> {out if out is not None else 'no output'}",
               file=sys.stderr)
-    if args.frame_graphs is not None:  # else Simulation's default (on for WCSPH on CUDA)
+    if args.frame_graphs is not None:  # else Simulation's default (on on CUDA)
         sim.frame_graphs = args.frame_graphs
     summary = sim.run(duration=duration, fps=fps, out=out, attributes=attributes, progress=not args.quiet)
     print(f"{PROG}: summary")

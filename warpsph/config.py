@@ -171,7 +171,11 @@ class Numerics:
             mean_i max(D rho_i / Dt, 0) is at most divergence_tolerance * rho0 / dt, i.e. the density the velocity
             field would add in one step is below that fraction of rho0 (dimensionless; default 1e-3 = 0.1 %, as
             SPlisHSPlasH's maxErrorV: eta = maxErrorV * 0.01 * rho0 / dt).
-        min_iterations, max_iterations: [DFSPH] iteration limits of the constant-density solver (default 2, 100).
+        min_iterations, max_iterations: [DFSPH] iteration limits of the constant-density solver (default 0, 100).
+            SPlisHSPlasH forces 2; here none is forced: a correction applied to a converged, compression-only
+            (one-sided) error can only push particles apart, and with Wendland C2 a lattice whose rows shear past
+            each other reads compressed, so forced corrections broke Poiseuille flow up (20 across: 4.0 % -> 0.27 %
+            with 0; 40 across: 22 % -> 0.089 %; docs/dfsph.md, departure 8).
         divergence_min_iterations, divergence_max_iterations: [DFSPH] those of the divergence-free solver (1, 100).
         divergence_solve: [DFSPH] run the divergence-free solver (default True; False leaves only the
             constant-density solver, as in IISPH-like schemes, for comparison).
@@ -224,7 +228,7 @@ class Numerics:
     reorder_every: int = 10
     density_tolerance: float = 5.0e-4
     divergence_tolerance: float = 1.0e-3
-    min_iterations: int = 2
+    min_iterations: int = 0
     max_iterations: int = 100
     divergence_min_iterations: int = 1
     divergence_max_iterations: int = 100
