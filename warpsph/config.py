@@ -262,8 +262,9 @@ class Numerics:
                 raise ValueError(f"boundary_density must be 'akinci2012' with solver='dfsph' (walls of rest density "
                                  f"rho0 V_b); got {resolved['boundary_density']!r}")
         check_choice("wall_velocity", self.wall_velocity, WALL_VELOCITIES)
-        if self.wall_sums is not None:
-            check_choice("wall_sums", self.wall_sums, WALL_SUMS)
+        if self.wall_sums is not None and self.wall_sums not in WALL_SUMS:
+            raise ValueError(f"wall_sums must be one of 'gather', 'scatter' or None (by device: gather on CUDA, "
+                             f"scatter on the CPU); got {self.wall_sums!r}")
         if not (isinstance(self.wall_artificial_viscosity, bool) or self.wall_artificial_viscosity == "normal"):
             raise ValueError(f"wall_artificial_viscosity must be True, False or 'normal'; got "
                              f"{self.wall_artificial_viscosity!r}")
