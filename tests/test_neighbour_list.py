@@ -180,7 +180,7 @@ def test_default_capacity_and_bad_keywords():
         scene.build(device="cpu", neighbour_list=True, neighbour_skin=1.5)
     with pytest.raises(ValueError, match="neighbour_skin"):
         scene.build(device="cpu", neighbour_list=False, neighbour_skin=0.1)
-    # None (default): by device, on for the CPU
+    # None (default): on, on every device (measured faster on the CPU and on an H100)
     assert scene.build(device="cpu").model.config.neighbour_list
     assert not scene.build(device="cpu", neighbour_list=False).model.config.neighbour_list
 

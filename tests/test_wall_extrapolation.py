@@ -112,12 +112,25 @@ def test_runs_repeat_bitwise(device, solver):
         assert a.solver_iterations() == b.solver_iterations()
 
 
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_defaults_by_device(device, solver):
+    """What Scene.build and Simulation pick per device (measured in session 8, docs/speed_log.md): the neighbour list
+    everywhere; on CUDA the gather and frame graphs, on the CPU the scatter and plain launches."""
+    scene, _ = dam_break(2)
+    sim = scene.build(device=device, solver=solver)
+    cuda = wp.get_device(device).is_cuda
+    assert sim.model.config.neighbour_list and sim.model.numerics.neighbour_list is True
+    assert sim.model.numerics.wall_sums == ("gather" if cuda else "scatter")
+    assert sim.model.config.wall_gather == cuda
+    assert sim.frame_graphs == cuda
+
+
 def test_wall_sums_default_by_device_and_bad_value():
     scene, _ = dam_break(2)
     assert scene.build(device="cpu").model.numerics.wall_sums == "scatter"
     assert not scene.build(device="cpu").model.config.wall_gather
     assert scene.build(device="cpu", wall_sums="gather").model.config.wall_gather
-    with pytest.raises(ValueError, match="wall_sums must be one of 'gather', 'scatter'"):
+    with pytest.raises(ValueError, match="wall_sums must be one of 'gather', 'scatter' or None"):
         scene.build(device="cpu", wall_sums="atomic")
 
 
