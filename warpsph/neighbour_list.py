@@ -32,7 +32,7 @@ import math
 import warp as wp
 
 from .config import SolverConfig
-from .periodic import image_count, image_in_reach, image_shift
+from .periodic import PeriodicImages, image_count, image_shift
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
 #: fluid at rest density, fluid and wall together): room for 50 % compression or clustering
@@ -182,12 +182,8 @@ def store_counts(i: int, nf: int, nw: int, capacity: int, overflow: wp.array(dty
 def make_build_kernel(cfg: SolverConfig):
     """The list pass: per fluid particle, the grid scan of ``scan_grid`` (over the periodic images), keeping fluid
     j != i with r < h and walls with r < h."""
-    periodic = bool(cfg.periodic_axes)
-    images = 3 ** len(cfg.periodic_axes)
-    lengths = wp.vec3(*cfg.periodic_lengths)
-    lower = wp.vec3(*cfg.periodic_lower)
-    upper = wp.vec3(*cfg.periodic_upper)
-    mask = wp.vec3(*[1.0 if a in cfg.periodic_axes else 0.0 for a in range(3)])
+    pim = PeriodicImages(cfg)
+    images = pim.count
 
     @wp.kernel(module="unique", enable_backward=False)
     def build_neighbour_list(
@@ -221,13 +217,8 @@ def make_build_kernel(cfg: SolverConfig):
         nf = int(0)
         nw = int(0)
         for s in range(image_count(wp.static(images))):
-            x_q = x_i
-            reach = bool(True)
-            if wp.static(periodic):
-                if s > 0:
-                    x_q = x_i + image_shift(s, wp.static(lengths), wp.static(mask))
-                    reach = image_in_reach(x_q, wp.static(lower), wp.static(upper), wp.static(mask), h)
-            if reach:
+            x_q = wp.static(pim.query)(x_i, s, 1.0)
+            if wp.static(pim.reaches)(x_q, s, h):
                 nf = scan_grid(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, tid, entries, i, nf, nw, 0,
                                wp.static(images), s)
                 if wp.static(cfg.has_boundary):

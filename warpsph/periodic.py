@@ -64,9 +64,14 @@ def non_periodic_mask(cfg: SolverConfig) -> wp.vec3:
 class PeriodicImages:
     """Compile-time constants of the periodic images (``warpsph.periodic``) for one ``SolverConfig``.
 
-    Every neighbour loop below runs ``for s in range(image_count(wp.static(images.count)))`` over the query images
-    x_i + image_shift(s) (a loop over the images, not unrolled, so the body is compiled once; s = 0 is the particle
-    itself; a non-periodic scene has count 1 and compiles no shift or test)."""
+    Every neighbour loop runs ``for s in range(image_count(wp.static(images.count)))`` over the query images (a loop
+    over the images, not unrolled, so the body is compiled once; s = 0 is the particle itself; a non-periodic scene
+    has count 1 and compiles no shift or test), in the form
+
+        x_q = wp.static(images.query)(x_i, s, 1.0)      # x_i + image_shift(s); -1.0: x_i - image_shift(s)
+        if wp.static(images.reaches)(x_q, s, h):       # image_in_reach for s > 0, always True for s = 0
+            for j in wp.hash_grid_query(grid, x_q, h): ...
+    """
 
     def __init__(self, cfg: SolverConfig):
         self.periodic = bool(cfg.periodic_axes)
@@ -76,6 +81,28 @@ class PeriodicImages:
         self.upper = wp.vec3(*cfg.periodic_upper)  # m
         self.mask = periodic_mask(cfg)  # 1 on periodic axes
         self.gravity_mask = non_periodic_mask(cfg)  # 0 on periodic axes: no hydrostatic gradient along them
+        periodic, lengths, lower, upper, mask = self.periodic, self.lengths, self.lower, self.upper, self.mask
+
+        @wp.func(module="unique")
+        def query(x: wp.vec3, s: int, sign: float) -> wp.vec3:
+            """The query point of image s (m): x + sign * image_shift(s) (sign +-1, so exact); x for s = 0."""
+            x_q = x
+            if wp.static(periodic):
+                if s > 0:
+                    x_q = x + sign * image_shift(s, wp.static(lengths), wp.static(mask))
+            return x_q
+
+        @wp.func(module="unique")
+        def reaches(x_q: wp.vec3, s: int, h: float) -> bool:
+            """Whether image s's query point can have neighbours within h (m) of the box (always for s = 0)."""
+            reach = bool(True)
+            if wp.static(periodic):
+                if s > 0:
+                    reach = image_in_reach(x_q, wp.static(lower), wp.static(upper), wp.static(mask), h)
+            return reach
+
+        self.query = query
+        self.reaches = reaches
 
 
 @wp.func

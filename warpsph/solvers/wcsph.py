@@ -32,7 +32,7 @@ from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
-from ..periodic import PeriodicImages, image_count, image_in_reach, image_shift, wrap_into_box
+from ..periodic import PeriodicImages, image_count, wrap_into_box
 from ..state import State
 from ..terms.density_diffusion import density_diffusion_molteni2009
 from ..terms.viscosity import make_pair_viscosity
@@ -76,13 +76,8 @@ def make_density_kernel(cfg: SolverConfig):
                     wall_fraction += boundary_volumes[k] * wp.static(kf.w)(r, h)
             return wp.vec2(rho, wall_fraction)
         for s in range(image_count(wp.static(im.count))):  # periodic images x_i + shift (one without periodic axes)
-            x_q = x_i
-            reach = bool(True)
-            if wp.static(im.periodic):
-                if s > 0:
-                    x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                    reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-            if reach:
+            x_q = wp.static(im.query)(x_i, s, 1.0)
+            if wp.static(im.reaches)(x_q, s, h):
                 for j in wp.hash_grid_query(fluid_grid, x_q, h):
                     if j != i:
                         r = wp.length(x_q - positions[j])
@@ -90,13 +85,8 @@ def make_density_kernel(cfg: SolverConfig):
                             rho += masses[j] * wp.static(kf.w)(r, h)
         if wp.static(cfg.has_boundary):
             for s in range(image_count(wp.static(im.count))):
-                x_q = x_i
-                reach = bool(True)
-                if wp.static(im.periodic):
-                    if s > 0:
-                        x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                        reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-                if reach:
+                x_q = wp.static(im.query)(x_i, s, 1.0)
+                if wp.static(im.reaches)(x_q, s, h):
                     for k in wp.hash_grid_query(boundary_grid, x_q, h):
                         r = wp.length(x_q - boundary_positions[k])
                         if r < h:
@@ -291,13 +281,8 @@ def make_acceleration_kernel(cfg: SolverConfig):
                                   boundary_normals)
         else:
             for s in range(image_count(wp.static(im.count))):  # periodic images x_i + shift (one without periodic axes)
-                x_q = x_i
-                reach = bool(True)
-                if wp.static(im.periodic):
-                    if s > 0:
-                        x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                        reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-                if reach:
+                x_q = wp.static(im.query)(x_i, s, 1.0)
+                if wp.static(im.reaches)(x_q, s, h):
                     for j in wp.hash_grid_query(fluid_grid, x_q, h):
                         if j != i:
                             x_ij = x_q - positions[j]
@@ -307,14 +292,8 @@ def make_acceleration_kernel(cfg: SolverConfig):
                                                densities, pressures, h, grad_scale, alpha, c0, l, mu)
             if wp.static(cfg.has_boundary):
                 for s in range(image_count(wp.static(im.count))):
-                    x_q = x_i
-                    reach = bool(True)
-                    if wp.static(im.periodic):
-                        if s > 0:
-                            x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                            reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask),
-                                                   h)
-                    if reach:
+                    x_q = wp.static(im.query)(x_i, s, 1.0)
+                    if wp.static(im.reaches)(x_q, s, h):
                         for k in wp.hash_grid_query(boundary_grid, x_q, h):
                             x_ik = x_q - boundary_positions[k]
                             r = wp.length(x_ik)
@@ -514,13 +493,8 @@ def make_continuity_kernel(cfg: SolverConfig):
                     drho += rho_i * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
         else:
             for s in range(image_count(wp.static(im.count))):  # periodic images x_i + shift (one without periodic axes)
-                x_q = x_i
-                reach = bool(True)
-                if wp.static(im.periodic):
-                    if s > 0:
-                        x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                        reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-                if reach:
+                x_q = wp.static(im.query)(x_i, s, 1.0)
+                if wp.static(im.reaches)(x_q, s, h):
                     for j in wp.hash_grid_query(fluid_grid, x_q, h):
                         if j != i:
                             x_ij = x_q - positions_in[j]
@@ -531,14 +505,8 @@ def make_continuity_kernel(cfg: SolverConfig):
                                                              stiffness, diffusion_coefficient, l)
             if wp.static(cfg.has_boundary):
                 for s in range(image_count(wp.static(im.count))):
-                    x_q = x_i
-                    reach = bool(True)
-                    if wp.static(im.periodic):
-                        if s > 0:
-                            x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                            reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask),
-                                                   h)
-                    if reach:
+                    x_q = wp.static(im.query)(x_i, s, 1.0)
+                    if wp.static(im.reaches)(x_q, s, h):
                         for k in wp.hash_grid_query(boundary_grid, x_q, h):
                             x_ik = x_q - boundary_positions[k]
                             r = wp.length(x_ik)

@@ -28,7 +28,7 @@ import warp as wp
 from ..config import SolverConfig
 from ..kernels import kernel_functions
 from ..neighbour_list import entry_functions
-from ..periodic import PeriodicImages, image_count, image_in_reach, image_shift
+from ..periodic import PeriodicImages, image_count
 
 
 #: the gather's three sums in one value: weight, pressure sum, velocity sum (x, y, z)
@@ -114,13 +114,8 @@ def make_wall_pressure_kernel(cfg: SolverConfig, pressures: bool = True):
                                    wall_pressure_sum, wall_velocity_sum)
             return
         for s in range(image_count(wp.static(im.count))):
-            x_q = x_i
-            reach = bool(True)
-            if wp.static(im.periodic):
-                if s > 0:
-                    x_q = x_i + image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                    reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-            if reach:
+            x_q = wp.static(im.query)(x_i, s, 1.0)
+            if wp.static(im.reaches)(x_q, s, h):
                 for k in wp.hash_grid_query(boundary_grid, x_q, h):
                     x_kq = boundary_positions[k] - x_q
                     r = wp.length(x_kq)
@@ -184,13 +179,8 @@ def make_wall_gather_kernel(cfg: SolverConfig, pressures: bool = True):
         pressure_sum = float(0.0)
         velocity_sum = wp.vec3(0.0)
         for s in range(image_count(wp.static(im.count))):
-            x_q = x_k
-            reach = bool(True)
-            if wp.static(im.periodic):
-                if s > 0:
-                    x_q = x_k - image_shift(s, wp.static(im.lengths), wp.static(im.mask))
-                    reach = image_in_reach(x_q, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask), h)
-            if reach:
+            x_q = wp.static(im.query)(x_k, s, -1.0)
+            if wp.static(im.reaches)(x_q, s, h):
                 for f in wp.hash_grid_query(fluid_grid, x_q, h):
                     x_kf = x_q - positions[f]  # x_k - x_f, the fluid particle's image where s != 0
                     r = wp.length(x_kf)
