@@ -8,7 +8,8 @@ Method (steady state): each simulation first runs 3 frames (every graph batch si
 particles reordered into cell order, the kernels loaded), then 4 more frames of the same length are timed with a
 synchronised host clock; each variant runs twice, interleaved, and both times are reported. The frame length is
 4 x the spacing's ratio to 1 m in ms of simulated time (10 ms at 2.5 mm). ms/substep = wall time / substeps.
-The repeat check runs the 3D dam break at dx = 5 mm to t = 0.1 s twice per wall-sum form and compares positions.
+The repeat check runs the 3D dam break at dx = 5 mm (``--repeat-spacing``) to t = 0.1 s twice per wall-sum form
+and compares positions. A CPU smoke run: ``--device cpu --spacings 0.02 --repeat-spacing 0.02``.
 Session 8 (one NVIDIA H100 80GB HBM3, Warp 1.19.0): docs/speed_log.md.
 """
 import argparse
@@ -54,10 +55,10 @@ def timed_run(db, spacing, solver, setting, value, device):
             "ms_per_substep": 1e3 * seconds / max(substeps, 1)}
 
 
-def repeat_check(db, solver, form, device):
+def repeat_check(db, solver, form, device, spacing=0.005):
     runs = []
     for _ in range(2):
-        scene = db.make_scene(dim=3, spacing=0.005)
+        scene = db.make_scene(dim=3, spacing=spacing)
         scene.kinematic_viscosity = 1.0e-6
         sim = scene.build(device=device, solver=solver, wall_sums=form)
         sim.advance_to(0.1)
@@ -70,6 +71,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--spacings", type=float, nargs="+", default=[0.0025, 0.001])
     p.add_argument("--device", default="cuda")
+    p.add_argument("--repeat-spacing", type=float, default=0.005, help="dx of the repeat check in m (default 5 mm)")
     p.add_argument("--out", default=None, help="JSON file for the rows")
     args = p.parse_args()
     wp.config.quiet = True
@@ -85,7 +87,7 @@ def main():
                           f"{r['ms_per_substep']:8.3f} ms/substep", flush=True)
     for solver in ("wcsph", "dfsph"):
         for form in ("gather", "scatter"):
-            rows.append(repeat_check(db, solver, form, args.device))
+            rows.append(repeat_check(db, solver, form, args.device, args.repeat_spacing))
             print(rows[-1], flush=True)
     if args.out:
         pathlib.Path(args.out).write_text(json.dumps(rows, indent=1))
