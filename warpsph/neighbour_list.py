@@ -418,10 +418,8 @@ class EntryFunctions:
 
 @functools.cache
 def entry_functions(cfg: SolverConfig) -> EntryFunctions:
-    periodic = bool(cfg.periodic_axes)
-    images = 3 ** len(cfg.periodic_axes)
-    lengths = wp.vec3(*cfg.periodic_lengths)
-    mask = wp.vec3(*[1.0 if a in cfg.periodic_axes else 0.0 for a in range(3)])
+    pim = PeriodicImages(cfg)
+    periodic, images, lengths, mask = pim.periodic, pim.count, pim.lengths, pim.mask
 
     @wp.func(module="unique")
     def index(e: int) -> int:

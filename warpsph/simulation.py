@@ -117,8 +117,7 @@ class Simulation:
         self.min_dt = 1e-4 * model.numerics.cfl * cfl_length / model.speed_of_sound
         self.retry_diverged_frames = retry_diverged_frames
         self.cfl_halvings = 0
-        # on by default where graph replay of substeps was measured on a GPU (WCSPH on an H100); DFSPH's captured
-        # solver loops (conditional nodes) have not run on CUDA yet, so there it is opt-in
+        # on by default where graph replay of substeps was measured to pay: CUDA, both solvers (H100, session 8)
         self.frame_graphs = wp.get_device(model.device).is_cuda
         self._frame_graphs = {}  # ids of what a capture bakes in -> (graph, those objects)
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of

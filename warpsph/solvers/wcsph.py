@@ -536,7 +536,8 @@ class StepScratch:
         accelerations: wp.array(vec3, (N,)), m/s^2, a_n
         boundary_pressures: wp.array(float32, (Nb,)), Pa, wall particle pressures (Adami et al. 2012)
         wall_weight, wall_pressure_sum: wp.array(float32, (Nb,)), 1/m^dim and Pa/m^dim, the two sums the fluid
-            scatters onto the walls before ``boundary_pressures`` = sum / weight
+            scatters onto the walls before ``boundary_pressures`` = sum / weight (``wall_sums="scatter"`` only; the
+            gather keeps its sums in registers)
         wall_velocity_sum: wp.array(vec3, (Nb,)), m/s/m^dim, sum_f v_f W_kf (adami2012 wall velocity only)
         boundary_velocities: wp.array(vec3, (Nb,)), m/s, no-slip wall velocities -v_sum / weight (Adami et al. 2012,
             Eqs. 22-23; adami2012 wall velocity with physical viscosity only, else zero)
