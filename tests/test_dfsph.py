@@ -329,3 +329,22 @@ def test_step_leaves_no_stale_density_in_the_output_state(device):
     solver.step(a, b, 1.0e-4)
     np.testing.assert_array_equal(b.densities.numpy(), a.densities.numpy())
     assert np.all(b.densities.numpy() > 500.0)
+
+
+def test_viscosity_limited_steps_solve_over_the_incompressible_horizon(device):
+    """With a viscosity that makes the viscous criterion (0.125 l^2 / nu) bind, the density solve's horizon is still
+    the incompressible step min(max_dt, cfl dx / |v|, force_factor sqrt(dx / |a|)), here the force criterion at rest,
+    and the step itself is the viscous one: the horizon is far longer than the step (departure 9, docs/dfsph.md;
+    the behaviour this buys is tested by tests/test_validation.py's Poiseuille case with forced iterations)."""
+    dx = 0.01
+    scene = tank(2, dx, (0.1, 0.05), (0.1, 0.1))
+    scene.kinematic_viscosity = 1.0e-2  # m^2/s: 0.125 (dx)^2 / nu = 1.25e-3 s, against 0.08 sqrt(dx / g) = 2.6e-3 s
+    sim = scene.build(device=device, solver="dfsph")
+    sim.substep()
+    n = sim.model.numerics
+    l = sim.model.smoothing_length
+    dt = float(sim.clock.dt.numpy()[0])
+    horizon = float(sim.solver._solve_dt.numpy()[0])
+    assert dt == pytest.approx(n.viscous_factor * l * l / 1.0e-2, rel=1e-5)
+    assert horizon == pytest.approx(min(n.max_dt, n.force_factor * math.sqrt(dx / G)), rel=1e-3)
+    assert horizon > 2.0 * dt

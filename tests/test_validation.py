@@ -207,10 +207,11 @@ def test_hydrostatic_level0_dfsph(dim):
 
 def test_poiseuille_level0_dfsph():
     """DFSPH on the validation's Poiseuille channel (20 across, t <= 1 s) within the case's 1 %, and no transverse
-    motion (|v_y| < 1 % of v_max at t = 1 s). With SPlisHSPlasH's 2 forced density iterations (min_iterations=2,
-    this library's default until session 8) the forced corrections pushed the sheared rows apart (Wendland C2 reads
-    the sheared lattice as compressed): 4.05 % at t = 1 s and |v_y| 9.6 % of v_max; that form must still fail, so
-    the test sees the difference (docs/dfsph.md, departure 8)."""
+    motion (|v_y| < 1 % of v_max at t = 1 s). Also with SPlisHSPlasH's 2 forced density iterations
+    (min_iterations=2): until session 9 the density solve's horizon was the viscosity-limited step (dt = 3.1e-4 s
+    here, 1/128 of the incompressible step), so each forced correction of the sheared lattice's compression (Wendland
+    C2 reads it as compressed) was a velocity kick ~ 128x too large: 4.05 % at t = 1 s and |v_y| 9.6 % of v_max. Over
+    the incompressible horizon (departure 9, docs/dfsph.md) it is 0.24 %."""
     from warpsph.validation import poiseuille
 
     (result,) = poiseuille.run(level=0, device="cpu", numerics=DFSPH)
@@ -221,7 +222,8 @@ def test_poiseuille_level0_dfsph():
     run = poiseuille.simulate(20, device="cpu", solver="dfsph")
     assert run["samples"][-1]["max_abs_vy"] < 0.01
     forced = poiseuille.simulate(20, device="cpu", solver="dfsph", min_iterations=2)
-    assert forced["samples"][-1]["rms_error"] > 0.01  # what the forced iterations did
+    assert max(s["rms_error"] for s in forced["samples"]) < poiseuille.TOLERANCE, forced["samples"][-1]["rms_error"]
+    assert forced["samples"][-1]["max_abs_vy"] < 0.01
 
 
 def test_validation_numerics_are_checked():

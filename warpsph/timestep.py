@@ -132,7 +132,13 @@ def make_displacement_time_step_kernel(viscous_criterion: bool):
     max_dt, at which the Jacobi pressure solvers do not converge in a tank (measured: README), so a force criterion
     of Monaghan's form bounds it too, dt <= force_factor sqrt(d / |a|max) (|a|max of the non-pressure accelerations:
     the displacement |a| dt^2 that the density solver has to undo in one step stays below force_factor^2 d), as does
-    the viscous criterion viscous_factor l^2 / nu (l = h/2) and max_dt; then clipped by ``advance_clock``."""
+    the viscous criterion viscous_factor l^2 / nu (l = h/2) and max_dt; then clipped by ``advance_clock``.
+
+    ``solve_dt_out`` receives the density solve's time horizon: the step before the viscous criterion and before the
+    clipping to the clock's end time, i.e. min(max_dt, CFL, force criterion) >= dt. Over this horizon the constant-
+    density solver removes the compression (``warpsph.solvers.dfsph``, phase 8): a step shortened by the clock or by
+    a viscosity-limited dt << the incompressible step then removes the share dt / horizon of it instead of all of it
+    with a velocity correction ~ (rho - rho0)/rho0 dx / dt."""
 
     @wp.kernel(module="unique")
     def displacement_time_step(
@@ -151,6 +157,7 @@ def make_displacement_time_step_kernel(viscous_criterion: bool):
         cfl_dt_out: wp.array(dtype=wp.float32),  # (1,), s
         substeps: wp.array(dtype=wp.int32),  # (1,)
         running: wp.array(dtype=wp.int32),  # (1,), out: 1 while time < end_time after this step
+        solve_dt_out: wp.array(dtype=wp.float32),  # (1,), s, the density solve's horizon (>= dt)
     ):
         v = max_speed[0]
         a = max_acceleration[0]
@@ -159,6 +166,7 @@ def make_displacement_time_step_kernel(viscous_criterion: bool):
             dt = wp.min(dt, cfl * diameter / v)
         if a > 0.0:
             dt = wp.min(dt, force_factor * wp.sqrt(diameter / a))
+        solve_dt_out[0] = dt
         if wp.static(viscous_criterion):
             nu = kinematic_viscosity[0]
             if nu > 0.0:

@@ -30,9 +30,10 @@ walls are Akinci et al. 2012 particles of mass Psi_b = rho0 V_b at rest. Per ste
   8. constant-density solver (Alg. 3) on v*, warm-started: rho*_i = rho_i + dt D rho_i/Dt (Eq. 11),
      kappa_i = (1/dt^2) max(rho*_i - rho0, 0) alpha_i (Eq. 12), v* corrected as in 4 (Eq. 13), until
      mean_i max(rho*_i - rho0, 0) <= density_tolerance rho0 (and at least min_iterations)
-     (dt here is the unclipped step of 6, Clock.cfl_dt: a step clipped short to hit a frame's end removes only its
-     share dt_clipped / dt of the compression instead of all of it with a velocity ~ 1/dt_clipped; the warm start's
-     rescaling dt / dt_prev is capped at 1)
+     (dt here is the solve's horizon from 6: the step before the viscous criterion and before the clipping to the
+     frame's end. A step clipped short to hit a frame's end, or limited by the viscous criterion far below the
+     incompressible step, removes only its share dt_step / dt of the compression instead of all of it with a
+     velocity ~ 1/dt_step; the warm start's rescaling dt_step / dt_prev is capped at 1)
   9. drift x_{n+1} = x_n + dt v*, v_{n+1} = v*, wrapped into the box on periodic axes, with the counted safety clamp
      into the tank (as WCSPH)
 
@@ -718,6 +719,7 @@ class DFSPHSolver:
         self.max_acceleration = zeros(1, wp.float32)
         self.clamp_count = zeros(1, wp.int32)
         self._dt_fixed = zeros(1, wp.float32)
+        self._solve_dt = zeros(1, wp.float32)  # s, the density solve's horizon (phase 6), >= the step
         self._dt_previous = wp.array([n.max_dt], dtype=wp.float32, device=device)
         self._active = zeros(1, wp.int32)
         self._residual_sum = zeros(1, wp.int64)  # fixed point: steps of eta / 2^20 (make_source_kernel)
@@ -942,14 +944,17 @@ class DFSPHSolver:
             wp.launch(self._time_step_kernel, dim=1, device=m.device,
                       inputs=[self.max_speed, self.max_acceleration, m.spacing, m.smoothing_length,
                               c.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt, clock.end_time, clock.time,
-                              clock.dt, clock.cfl_dt, clock.substeps, clock.running])
+                              clock.dt, clock.cfl_dt, clock.substeps, clock.running, self._solve_dt])
         # 7: predicted velocity
         wp.launch(predict_velocity, dim=N, device=m.device, inputs=[velocities, self.accelerations, dt_array])
-        # 8: constant density, over the unclipped step: a step shortened to hit a frame's end (possibly to
-        # microseconds) would otherwise remove the whole compression in that short time, with a velocity
-        # correction ~ (rho - rho0)/rho0 h / dt (measured: 3.5 m/s after a 5.5 us step in the 2D dam break at a/10,
-        # then divergence); over cfl_dt the clipped step removes the fraction dt / cfl_dt and the next one the rest
-        solve_dt = clock.cfl_dt if clock is not None else dt_array
+        # 8: constant density, over the incompressible step (phase 6's horizon: CFL, force criterion, max_dt; not
+        # the viscous criterion, not the clipping to the frame's end). A step shortened to hit a frame's end
+        # (possibly to microseconds) would otherwise remove the whole compression in that short time, with a
+        # velocity correction ~ (rho - rho0)/rho0 h / dt (measured: 3.5 m/s after a 5.5 us step in the 2D dam break
+        # at a/10, then divergence), and so would every step of a viscosity-limited run (Poiseuille at 80 across:
+        # dt = 1.2e-5 s against a horizon of 0.014 s; its flow broke up); over the horizon the short step removes
+        # the fraction dt / horizon and the following steps the rest (departures 4 and 9, docs/dfsph.md)
+        solve_dt = self._solve_dt if clock is not None else dt_array
         self._solve(state_in, velocities, False, solve_dt, dt_array)
         # 9: drift
         lower, upper = domain_box(m)
