@@ -13,7 +13,10 @@ Wall particle k gets the Shepard averages, over the fluid particles f within the
   order, so the sums are reproducible. On CUDA the order of the float atomic adds varies from run to run.
 * **gather** (``make_wall_gather_kernel``): launched over the wall particles, each sums its fluid neighbours from the
   fluid's hash grid in the grid's fixed order and divides, in one pass. No atomics: bitwise reproducible on every
-  device, which a resumed run needs to reproduce the uninterrupted one on CUDA. ``SolverConfig.wall_gather``
+  device, which a resumed run needs to reproduce the uninterrupted one on CUDA. With the neighbour list on, a pass
+  over the fluid first marks the wall particles that appear in some fluid particle's list (``mark_listed_walls``:
+  every thread writes the same 1, so the result does not depend on their order), and the gather skips the others
+  (no fluid within h: p_k = 0, v_k = 0) instead of walking their 27 cells for nothing. ``SolverConfig.wall_gather``
   (``Numerics.wall_sums``) picks it; the default is the gather on CUDA and the scatter on the CPU.
 
 Both sum the same pairs, so they agree to float32 rounding (tests/test_wall_extrapolation.py).
@@ -205,8 +208,16 @@ def make_wall_gather_kernel(cfg: SolverConfig, pressures: bool = True):
         gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
         boundary_pressures: wp.array(dtype=wp.float32),  # out, Pa, (Nb,) (with pressures only)
         boundary_velocities: wp.array(dtype=wp.vec3),  # out, m/s, (Nb,) (mirrored wall velocity only)
+        listed: wp.array(dtype=wp.int32),  # (Nb,): 1 where the fluid's neighbour list has the wall; or empty (all)
     ):
         k = wp.tid()
+        if listed.shape[0] > 0:
+            if listed[k] == 0:  # no fluid within h: the sums below would be zero
+                if wp.static(with_pressures):
+                    boundary_pressures[k] = 0.0
+                if wp.static(mirrored_velocity):
+                    boundary_velocities[k] = wp.vec3(0.0)
+                return
         g = gravity[0]
         if wp.static(im.periodic):
             g = wp.cw_mul(g, wp.static(im.gravity_mask))
@@ -225,6 +236,26 @@ def make_wall_gather_kernel(cfg: SolverConfig, pressures: bool = True):
     return wall_gather
 
 
+@functools.cache
+def make_mark_listed_walls_kernel(cfg: SolverConfig):
+    """listed[k] = 1 for every wall particle k in some fluid particle's neighbour list (walls within h of the fluid;
+    ``listed`` zeroed before). Every write stores the same 1, so the result does not depend on the threads' order."""
+    ef = entry_functions(cfg)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def mark_listed_walls(
+        entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), (K, N)
+        wall_counts: wp.array(dtype=wp.int32),  # (N,)
+        listed: wp.array(dtype=wp.int32),  # out, (Nb,): 1 where a fluid particle lists the wall particle
+    ):
+        i = wp.tid()
+        last = entries.shape[0] - 1
+        for n in range(wall_counts[i]):
+            listed[wp.static(ef.index)(entries[last - n, i])] = 1
+
+    return mark_listed_walls
+
+
 class WallExtrapolation:
     """Launches the wall extrapolation of one solver in the form its ``SolverConfig.wall_gather`` picks.
 
@@ -240,6 +271,11 @@ class WallExtrapolation:
         self.gather = bool(cfg.wall_gather)
         if self.gather:
             self._gather_kernel = make_wall_gather_kernel(cfg, self.pressures)
+            # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
+            self._listed = wp.zeros(self.boundary_count if cfg.neighbour_list else 0, dtype=wp.int32, device=device)
+            self._no_listed = wp.zeros(0, dtype=wp.int32, device=device)
+            if cfg.neighbour_list:
+                self._mark_kernel = make_mark_listed_walls_kernel(cfg)
         else:
             self._scatter_kernel = make_wall_pressure_kernel(cfg, self.pressures)
             self._finish_kernel = make_wall_pressure_finish_kernel(cfg)
@@ -252,9 +288,18 @@ class WallExtrapolation:
         ``wall_counts``: the step's neighbour list (scatter only) or empty arrays."""
         n = positions.shape[0]
         if self.gather:
+            listed = self._listed
+            if wp._src.context.runtime.tape is not None:
+                # one marking array serves every step, so a tape's backward pass would read the last step's
+                # marks: under a tape every wall particle is gathered (the same values: unlisted ones sum nothing)
+                listed = self._no_listed
+            elif listed.shape[0] > 0:
+                listed.zero_()
+                wp.launch(self._mark_kernel, dim=n, device=self.device, record_tape=False,
+                          inputs=[entries, wall_counts, listed])
             wp.launch(self._gather_kernel, dim=self.boundary_count, device=self.device,
                       inputs=[fluid_grid, positions, densities, pressures, velocities, boundary_positions, h,
-                              gravity, boundary_pressures, boundary_velocities])
+                              gravity, boundary_pressures, boundary_velocities, listed])
             return
         weight, pressure_sum, velocity_sum = sums
         weight.zero_()
