@@ -33,19 +33,27 @@ class State:
         densities: wp.array(dtype=wp.float32, shape=(N,)), kg/m^3, summation density at ``positions``
             (filled by the solver's density pass)
         pressures: wp.array(dtype=wp.float32, shape=(N,)), Pa, from the state equation at ``densities``
+        position_carry: wp.array(dtype=wp.vec3, shape=(N,)), m, what float32 rounded off each position in the
+            last drift (the particle is at positions + position_carry; ``warpsph.compensated``): tiny, and zeros
+            (allocated when not given) for a state built from exact positions
     """
 
     def __init__(self, positions: wp.array, velocities: wp.array, masses: wp.array, ids: wp.array,
-                 densities: wp.array | None = None, pressures: wp.array | None = None):
+                 densities: wp.array | None = None, pressures: wp.array | None = None,
+                 position_carry: wp.array | None = None):
+        optional = ("densities", "pressures", "position_carry")
         for name, arr in (("positions", positions), ("velocities", velocities), ("masses", masses), ("ids", ids),
-                          ("densities", densities), ("pressures", pressures)):
-            if not (isinstance(arr, wp.array) or arr is None and name in ("densities", "pressures")):
+                          ("densities", densities), ("pressures", pressures), ("position_carry", position_carry)):
+            if not (isinstance(arr, wp.array) or arr is None and name in optional):
                 raise ValueError(f"State.{name} must be a wp.array (State.from_numpy copies numpy arrays); got "
                                  f"{type(arr).__name__}")
-        positions, velocities = _as_vec3(positions), _as_vec3(velocities)
+        positions, velocities, position_carry = _as_vec3(positions), _as_vec3(velocities), _as_vec3(position_carry)
         n = positions.shape[0]
         for name, arr, dtype in (("positions", positions, wp.vec3), ("velocities", velocities, wp.vec3),
-                                 ("masses", masses, wp.float32), ("ids", ids, wp.int32)):
+                                 ("masses", masses, wp.float32), ("ids", ids, wp.int32),
+                                 ("position_carry", position_carry, wp.vec3)):
+            if arr is None:
+                continue
             if arr.dtype != dtype or arr.ndim != 1 or arr.shape[0] != n:
                 raise ValueError(f"State.{name} must be a 1-D wp.array of {dtype.__name__} with {n} entries; "
                                  f"got dtype {arr.dtype.__name__}, shape {arr.shape}")
@@ -64,6 +72,8 @@ class State:
         self.ids = ids
         self.densities = densities if densities is not None else wp.zeros(n, dtype=wp.float32, device=device)
         self.pressures = pressures if pressures is not None else wp.zeros(n, dtype=wp.float32, device=device)
+        self.position_carry = (position_carry if position_carry is not None else
+                               wp.zeros(n, dtype=wp.vec3, device=device, requires_grad=positions.requires_grad))
 
     @property
     def particle_count(self) -> int:
@@ -84,6 +94,7 @@ class State:
             wp.array(np.asarray(ids, dtype=np.int32), dtype=wp.int32, device=device),
             wp.zeros(len(positions), dtype=wp.float32, device=device, requires_grad=requires_grad),
             wp.zeros(len(positions), dtype=wp.float32, device=device, requires_grad=requires_grad),
+            wp.zeros(len(positions), dtype=wp.vec3, device=device, requires_grad=requires_grad),
         )
 
     def clone(self, requires_grad: bool | None = None) -> "State":
@@ -91,9 +102,9 @@ class State:
         def c(a):
             return wp.clone(a, requires_grad=a.requires_grad if requires_grad is None else requires_grad)
         return State(c(self.positions), c(self.velocities), wp.clone(self.masses), wp.clone(self.ids),
-                     c(self.densities), c(self.pressures))
+                     c(self.densities), c(self.pressures), c(self.position_carry))
 
     def assign(self, other: "State") -> None:
         """Copies ``other``'s arrays into this state's arrays (same count and device)."""
-        for name in ("positions", "velocities", "masses", "ids", "densities", "pressures"):
+        for name in ("positions", "velocities", "masses", "ids", "densities", "pressures", "position_carry"):
             wp.copy(getattr(self, name), getattr(other, name))

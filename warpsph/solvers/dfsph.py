@@ -76,6 +76,7 @@ from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
+from ..compensated import add_with_carry, carry_where_unmoved
 from ..periodic import periodic_mask, wrap_into_box
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity
@@ -637,19 +638,23 @@ def make_drift_kernel(cfg: SolverConfig):
         clamp_count: wp.array(dtype=wp.int32),  # (1,)
         densities_out: wp.array(dtype=wp.float32),  # kg/m^3, (N,): the summation density at x_n (x_{n+1}'s is
                                                     # computed at the next step's start)
+        carries_in: wp.array(dtype=wp.vec3),  # m, (N,), State.position_carry of x_n (warpsph.compensated)
+        carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1}
     ):
         i = wp.tid()
         step = dt[0]
         v = velocities_out[i]
-        x = positions_in[i] + step * v
+        x, carry = add_with_carry(positions_in[i], step * v, carries_in[i])  # x_n + dt v*, compensated
         if wp.static(periodic):
             x = wrap_into_box(x, wp.static(lower), wp.static(upper), wp.static(mask))
         if wp.static(cfg.has_domain_clamp):
             x_inside = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
             v = wp.vec3(no_velocity_into_wall(v[0], x[0], x_inside[0]), no_velocity_into_wall(v[1], x[1], x_inside[1]),
                         no_velocity_into_wall(v[2], x[2], x_inside[2]))
+            carry = carry_where_unmoved(carry, x, x_inside)
             x = x_inside
         positions_out[i] = x
+        carries_out[i] = carry
         velocities_out[i] = v
         masses_out[i] = masses_in[i]
         ids_out[i] = ids_in[i]
@@ -962,4 +967,4 @@ class DFSPHSolver:
                   inputs=[state_in.positions, state_in.masses, state_in.ids, state_in.densities, state_in.pressures,
                           self.density_totals, dt_array, lower, upper, velocities, state_out.positions,
                           state_out.masses, state_out.ids, state_out.pressures, self._dt_previous, self.clamp_count,
-                          state_out.densities])
+                          state_out.densities, state_in.position_carry, state_out.position_carry])

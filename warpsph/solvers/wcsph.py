@@ -32,6 +32,7 @@ from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
+from ..compensated import add_with_carry, carry_where_unmoved
 from ..periodic import PeriodicImages, image_count, wrap_into_box
 from ..state import State
 from ..terms.density_diffusion import density_diffusion_molteni2009
@@ -379,6 +380,8 @@ def make_integrate_kernel(cfg: SolverConfig):
         masses_out: wp.array(dtype=wp.float32),
         ids_out: wp.array(dtype=wp.int32),
         clamp_count: wp.array(dtype=wp.int32),  # (1,), particles moved by the safety clamp, accumulated
+        carries_in: wp.array(dtype=wp.vec3),  # m, (N,), State.position_carry of x_n (warpsph.compensated)
+        carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1} (written only here without continuity)
     ):
         i = wp.tid()
         step = dt[0]
@@ -394,15 +397,17 @@ def make_integrate_kernel(cfg: SolverConfig):
                             no_velocity_out_of_face(v[2], x_n[2], domain_lower[2], domain_upper[2], w[2]))
             velocities_out[i] = v  # kick only: the continuity pass drifts (it needs every v_{n+1})
             return
-        x = positions_in[i] + step * v
+        x, carry = add_with_carry(positions_in[i], step * v, carries_in[i])  # x_n + dt v, compensated
         if wp.static(im.periodic):
             x = wrap_into_box(x, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask))
         if wp.static(cfg.has_domain_clamp):
             x_inside = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
             v = wp.vec3(no_velocity_into_wall(v[0], x[0], x_inside[0]), no_velocity_into_wall(v[1], x[1], x_inside[1]),
                         no_velocity_into_wall(v[2], x[2], x_inside[2]))
+            carry = carry_where_unmoved(carry, x, x_inside)
             x = x_inside
         positions_out[i] = x
+        carries_out[i] = carry
         velocities_out[i] = v
 
     return integrate
@@ -461,6 +466,8 @@ def make_continuity_kernel(cfg: SolverConfig):
         entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
+        carries_in: wp.array(dtype=wp.vec3),  # m, (N,), State.position_carry of x_n (warpsph.compensated)
+        carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1}
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -514,12 +521,15 @@ def make_continuity_kernel(cfg: SolverConfig):
                                 drho += rho_i * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, r, h))
         step = dt[0]
         densities_out[i] = rho_i + step * drho
-        x = x_i + step * v_i
+        x, carry = add_with_carry(x_i, step * v_i, carries_in[i])  # x_n + dt v_{n+1}, compensated
         if wp.static(im.periodic):
             x = wrap_into_box(x, wp.static(im.lower), wp.static(im.upper), wp.static(im.mask))
         if wp.static(cfg.has_domain_clamp):
-            x = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
+            x_inside = clamp_into_domain(x, domain_lower, domain_upper, wp.static(cfg.dim), clamp_count)
+            carry = carry_where_unmoved(carry, x, x_inside)
+            x = x_inside
         positions_out[i] = x
+        carries_out[i] = carry
 
     return continuity_drift
 
@@ -753,7 +763,7 @@ class WCSPHSolver:
         wp.launch(self._integrate_kernel, dim=state_in.particle_count, device=m.device,
                   inputs=[state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
                           dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
-                          state_out.ids, self.clamp_count])
+                          state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry])
         self.continuity_pass(state_in, state_out, dt_array, s)
 
 
@@ -774,4 +784,4 @@ class WCSPHSolver:
                           state_out.positions, state_out.densities, self.clamp_count,
                           m.coefficients.gravity, m.rest_density, m.coefficients.stiffness,
                           m.numerics.density_diffusion * m.smoothing_length * m.speed_of_sound,
-                          *self._list_args(s)])
+                          *self._list_args(s), state_in.position_carry, state_out.position_carry])
