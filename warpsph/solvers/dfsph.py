@@ -71,12 +71,12 @@ import math
 import numpy as np
 import warp as wp
 
+from ..compensated import add_with_carry, carry_where_unmoved
 from ..config import SolverConfig
 from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
-from ..compensated import add_with_carry, carry_where_unmoved
 from ..periodic import periodic_mask, wrap_into_box
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity

@@ -26,13 +26,13 @@ import weakref
 
 import warp as wp
 
+from ..compensated import add_with_carry, carry_where_unmoved
 from ..config import SolverConfig
 from ..eos import pressure_function, sound_speed_squared_function
 from ..grid import NeighbourGrid
 from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
-from ..compensated import add_with_carry, carry_where_unmoved
 from ..periodic import PeriodicImages, image_count, wrap_into_box
 from ..state import State
 from ..terms.density_diffusion import density_diffusion_molteni2009
