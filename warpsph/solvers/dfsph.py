@@ -199,6 +199,8 @@ def make_density_factor_kernel(cfg: SolverConfig):
 
 #: steps of the fixed-point residual per threshold eta (the mean error is resolved to eta / 2^20)
 RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
+#: recorded solver-loop launches kept per solver (two solves x the two States a Simulation alternates, with room)
+MAX_RECORDED_LOOPS = 16
 
 
 def residual_cap(particle_count: int) -> float:
@@ -725,6 +727,7 @@ class DFSPHSolver:
         self.clamp_count = zeros(1, wp.int32)
         self._dt_fixed = zeros(1, wp.float32)
         self._solve_dt = zeros(1, wp.float32)  # s, the density solve's horizon (phase 6), >= the step
+        self._loop_commands = {}  # the solver loops' recorded launches, per set of arrays (_solve)
         self._dt_previous = wp.array([n.max_dt], dtype=wp.float32, device=device)
         self._active = zeros(1, wp.int32)
         self._residual_sum = zeros(1, wp.int64)  # fixed point: steps of eta / 2^20 (make_source_kernel)
@@ -856,16 +859,31 @@ class DFSPHSolver:
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
                              *self._list_args]
 
+        # the loop's launches, recorded once per set of arrays (wp.launch(record_cmd=True)): a replay skips the
+        # argument packing, which is most of a small launch's cost on the CPU, where the loop body runs from Python
+        # at every iteration
+        key = (divergence, id(state), id(velocities), id(dt_source), int(self.grid.id), N, tolerance, lo, hi)
+        commands = self._loop_commands.get(key)
+        if commands is None:
+            if len(self._loop_commands) >= MAX_RECORDED_LOOPS:  # states a caller keeps replacing: start afresh
+                self._loop_commands.clear()
+            commands = self._loop_commands[key] = (
+                wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs, record_cmd=True),
+                wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs,
+                          record_cmd=True),
+                *(wp.launch(solver_condition, dim=1, device=m.device, record_cmd=True,
+                            inputs=[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
+                                    self._active, iterations, error, self._keep_going]) for increment in (0, 1)))
+        source_command, correction_command, first_condition, later_condition = commands
+
         def source():
-            wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs)
+            source_command.launch()
 
         def correct():
-            wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs)
+            correction_command.launch()
 
         def condition(increment: int):
-            wp.launch(solver_condition, dim=1, device=m.device,
-                      inputs=[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
-                              self._active, iterations, error, self._keep_going])
+            (later_condition if increment else first_condition).launch()
 
         iterations.zero_()
         self._residual_sum.zero_()
