@@ -858,32 +858,38 @@ class DFSPHSolver:
         correction_inputs = [self.grid.id, state.positions, state.masses, self.stiffness, bgrid, bpos, bvol,
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
                              *self._list_args]
+        condition_inputs = [[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
+                             self._active, iterations, error, self._keep_going] for increment in (0, 1)]
+        if m.device.is_cpu:
+            # on the CPU the loop's launches are recorded once per set of arrays (wp.launch(record_cmd=True)) and
+            # replayed: a replay skips the argument packing, most of a small launch's cost there, where the loop
+            # body runs from Python at every iteration (2D dam break, a/10: 2.4-2.5 -> 1.4-1.7 ms per substep). On
+            # CUDA the frame graphs capture the loop once; there the plain launches stay (the form measured on GPUs)
+            key = (divergence, id(state), id(velocities), id(dt_source), int(self.grid.id), N, tolerance, lo, hi)
+            commands = self._loop_commands.get(key)
+            if commands is None:
+                if len(self._loop_commands) >= MAX_RECORDED_LOOPS:  # states a caller keeps replacing: start afresh
+                    self._loop_commands.clear()
+                commands = self._loop_commands[key] = (
+                    wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs, record_cmd=True),
+                    wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs,
+                              record_cmd=True),
+                    *(wp.launch(solver_condition, dim=1, device=m.device, inputs=inputs, record_cmd=True)
+                      for inputs in condition_inputs))
+            source_command, correction_command, *condition_commands = commands
+            source, correct = source_command.launch, correction_command.launch
 
-        # the loop's launches, recorded once per set of arrays (wp.launch(record_cmd=True)): a replay skips the
-        # argument packing, which is most of a small launch's cost on the CPU, where the loop body runs from Python
-        # at every iteration
-        key = (divergence, id(state), id(velocities), id(dt_source), int(self.grid.id), N, tolerance, lo, hi)
-        commands = self._loop_commands.get(key)
-        if commands is None:
-            if len(self._loop_commands) >= MAX_RECORDED_LOOPS:  # states a caller keeps replacing: start afresh
-                self._loop_commands.clear()
-            commands = self._loop_commands[key] = (
-                wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs, record_cmd=True),
-                wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs,
-                          record_cmd=True),
-                *(wp.launch(solver_condition, dim=1, device=m.device, record_cmd=True,
-                            inputs=[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
-                                    self._active, iterations, error, self._keep_going]) for increment in (0, 1)))
-        source_command, correction_command, first_condition, later_condition = commands
+            def condition(increment: int):
+                condition_commands[increment].launch()
+        else:
+            def source():
+                wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs)
 
-        def source():
-            source_command.launch()
+            def correct():
+                wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs)
 
-        def correct():
-            correction_command.launch()
-
-        def condition(increment: int):
-            (later_condition if increment else first_condition).launch()
+            def condition(increment: int):
+                wp.launch(solver_condition, dim=1, device=m.device, inputs=condition_inputs[increment])
 
         iterations.zero_()
         self._residual_sum.zero_()
