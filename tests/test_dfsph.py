@@ -348,3 +348,27 @@ def test_viscosity_limited_steps_solve_over_the_incompressible_horizon(device):
     assert dt == pytest.approx(n.viscous_factor * l * l / 1.0e-2, rel=1e-5)
     assert horizon == pytest.approx(min(n.max_dt, n.force_factor * math.sqrt(dx / G)), rel=1e-3)
     assert horizon > 2.0 * dt
+
+
+def test_splash_particle_approaching_a_wall_gets_no_warm_start_kick(device):
+    """A lone particle (a splash: no fluid neighbour, one or two wall particles near the edge of its support)
+    moving at 1 m/s towards the floor. Its alpha_i is ~1 / |grad W|^2, huge where grad W -> 0 at the support's edge,
+    so the stiffness K_i that stopped it at one step, warm-started at the next, nearer the wall, where grad W is
+    larger, kicked it back at several times its speed (the 2D dam break at a/40 diverged that way: 1.6 -> 53 m/s in
+    one step). Here the wall stops it in one step, and the warm start of the next step threw it back at 0.49 m/s.
+    Deficient neighbourhoods are not warm-started, so the wall only removes its approach speed: it stays."""
+    dx = 0.01
+    scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0), rest_density=RHO0)
+    scene.add_tank((0.0, 0.0), (0.1, 0.1))
+    scene.add_fluid_block((0.05, 0.9 * dx), (0.05 + dx, 1.9 * dx), velocity=(0.0, -1.0))  # one particle, 1.9 dx
+    sim = scene.build(device=device, solver="dfsph")  # from the top wall layer, inside h = 2 dx
+    assert sim.fluid_count == 1
+    speeds, away = [], []
+    for _ in range(12):
+        sim.substep()
+        v = sim.velocities()[0]
+        speeds.append(float(np.linalg.norm(v)))
+        away.append(float(v[1]))  # m/s away from the floor
+    assert max(speeds) <= 1.0 + 1e-3, speeds
+    assert min(speeds) < 0.01  # the wall stopped it
+    assert max(away) < 0.01, away  # and did not throw it back

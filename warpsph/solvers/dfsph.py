@@ -410,11 +410,18 @@ def warm_start_stiffness(
     dt: wp.array(dtype=wp.float32),  # (1,), s, this step's (the divergence solve passes dt_previous: ratio 1)
     dt_previous: wp.array(dtype=wp.float32),  # (1,), s
     active: wp.array(dtype=wp.int32),  # (1,)
+    neighbour_counts: wp.array(dtype=wp.int32),  # (N,), as for the divergence solve's deficient neighbourhoods
+    min_neighbours: int,
 ):
     """Warm start (2017 Sec. 4.3): k_i = fraction * K_i^prev * min(dt / dt_prev, 1) where the particle is compressed.
     The ratio carries the pressure over (K ~ p dt); it is capped at 1 because after a step clipped short to a frame's
     end K^prev also holds that step's compression-removing impulse, which does not scale with its length (see
-    ``DFSPHSolver.step``, phase 8), so the warm start never applies more than ``fraction`` of the last impulse."""
+    ``DFSPHSolver.step``, phase 8), so the warm start never applies more than ``fraction`` of the last impulse.
+    Not for particles with a deficient neighbourhood (fewer than ``min_neighbours``): a splash particle whose few
+    neighbours sit near the edge of the support has a huge alpha_i (1 / |grad W|^2), so last step's K_i carried to
+    a step where it is nearer them kicks it by K_i |grad W_now| ~ v |grad W_now| / |grad W_then| (measured: an
+    isolated particle at 1.6 m/s towards a wall left at 53 m/s, the 2D dam break at a/40); its own solve, a single
+    Jacobi update, removes just its approach velocity."""
     i = wp.tid()
     if active[0] == 0:  # a no-op step keeps the previous totals for the next step
         stiffness[i] = 0.0
@@ -423,7 +430,7 @@ def warm_start_stiffness(
     ratio = float(1.0)
     if dt_previous[0] > 0.0:
         ratio = wp.min(dt[0] / dt_previous[0], 1.0)
-    if stiffness[i] > 0.0:
+    if stiffness[i] > 0.0 and neighbour_counts[i] >= min_neighbours:
         k = fraction * totals[i] * ratio
     stiffness[i] = k
     totals[i] = 0.0
@@ -897,7 +904,8 @@ class DFSPHSolver:
             source()  # k_i > 0 marks the compressed particles the warm start acts on
             self._residual_sum.zero_()
             wp.launch(warm_start_stiffness, dim=N, device=m.device,
-                      inputs=[self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active])
+                      inputs=[self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active,
+                              self.neighbour_counts, self.min_neighbours])
             correct()
         else:
             totals.zero_()
