@@ -372,3 +372,31 @@ def test_splash_particle_approaching_a_wall_gets_no_warm_start_kick(device):
     assert max(speeds) <= 1.0 + 1e-3, speeds
     assert min(speeds) < 0.01  # the wall stopped it
     assert max(away) < 0.01, away  # and did not throw it back
+
+
+def test_fresh_states_every_step_give_the_alternating_run(device):
+    """A caller that steps into a new State every step (embedding) gets what the Simulation's two alternating
+    States get: the solver's recorded loop launches (CPU) are cached per set of arrays, so a State created where an
+    old one was freed must not find the old one's entry (it would run on the old arrays)."""
+    import gc
+
+    def make():
+        scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -G))
+        scene.add_tank((0.0, 0.0), (0.3, 0.2))
+        scene.add_fluid_block((0.0, 0.0), (0.1, 0.15))
+        sim = scene.build(device=device, solver="dfsph")
+        sim.clock.end_time.fill_(1.0e9)
+        return sim
+
+    alternating, fresh = make(), make()
+    state = fresh.state.clone()
+    for _ in range(8):
+        alternating.solver.step(alternating.state, alternating._next, None, clock=alternating.clock)
+        alternating.state, alternating._next = alternating._next, alternating.state
+        following = state.clone()
+        fresh.solver.step(state, following, None, clock=fresh.clock)
+        del state
+        gc.collect()  # frees the old State, so that the next clone may take its id
+        state = following
+    np.testing.assert_array_equal(state.positions.numpy(), alternating.state.positions.numpy())
+    np.testing.assert_array_equal(state.velocities.numpy(), alternating.state.velocities.numpy())

@@ -873,17 +873,20 @@ class DFSPHSolver:
             # body runs from Python at every iteration (2D dam break, a/10: 2.4-2.5 -> 1.4-1.7 ms per substep). On
             # CUDA the frame graphs capture the loop once; there the plain launches stay (the form measured on GPUs)
             key = (divergence, id(state), id(velocities), id(dt_source), int(self.grid.id), N, tolerance, lo, hi)
-            commands = self._loop_commands.get(key)
-            if commands is None:
+            cached = self._loop_commands.get(key)
+            if cached is None:
                 if len(self._loop_commands) >= MAX_RECORDED_LOOPS:  # states a caller keeps replacing: start afresh
                     self._loop_commands.clear()
-                commands = self._loop_commands[key] = (
+                commands = (
                     wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs, record_cmd=True),
                     wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs,
                               record_cmd=True),
                     *(wp.launch(solver_condition, dim=1, device=m.device, inputs=inputs, record_cmd=True)
                       for inputs in condition_inputs))
-            source_command, correction_command, *condition_commands = commands
+                # the objects of the key are kept with the commands, so that no id in the key is reused by another
+                # State while its entry lives (the commands would run on the old arrays)
+                cached = self._loop_commands[key] = (commands, (state, velocities, dt_source))
+            source_command, correction_command, *condition_commands = cached[0]
             source, correct = source_command.launch, correction_command.launch
 
             def condition(increment: int):
@@ -988,9 +991,10 @@ class DFSPHSolver:
         # the viscous criterion, not the clipping to the frame's end). A step shortened to hit a frame's end
         # (possibly to microseconds) would otherwise remove the whole compression in that short time, with a
         # velocity correction ~ (rho - rho0)/rho0 h / dt (measured: 3.5 m/s after a 5.5 us step in the 2D dam break
-        # at a/10, then divergence), and so would every step of a viscosity-limited run (Poiseuille at 80 across:
-        # dt = 1.2e-5 s against a horizon of 0.014 s; its flow broke up); over the horizon the short step removes
-        # the fraction dt / horizon and the following steps the rest (departures 4 and 9, docs/dfsph.md)
+        # at a/10, then divergence), and so would every step of a viscosity-limited run (the Poiseuille channel at
+        # 20 across: dt = 3.1e-4 s against a horizon of 0.04 s; with 2 forced iterations 4.05 % -> 0.24 %); over the
+        # horizon the short step removes the fraction dt / horizon and the following steps the rest (departures 4
+        # and 9, docs/dfsph.md)
         solve_dt = self._solve_dt if clock is not None else dt_array
         self._solve(state_in, velocities, False, solve_dt, dt_array)
         # 9: drift
