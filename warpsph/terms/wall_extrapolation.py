@@ -272,9 +272,10 @@ class WallExtrapolation:
         if self.gather:
             self._gather_kernel = make_wall_gather_kernel(cfg, self.pressures)
             # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
-            self._listed = wp.zeros(self.boundary_count if cfg.neighbour_list else 0, dtype=wp.int32, device=device)
-            self._no_listed = wp.zeros(0, dtype=wp.int32, device=device)
+            self._no_listed = wp.zeros(0, dtype=wp.int32, device=device)  # empty: gather every wall particle
+            self._listed = self._no_listed
             if cfg.neighbour_list:
+                self._listed = wp.zeros(self.boundary_count, dtype=wp.int32, device=device)
                 self._mark_kernel = make_mark_listed_walls_kernel(cfg)
         else:
             self._scatter_kernel = make_wall_pressure_kernel(cfg, self.pressures)
