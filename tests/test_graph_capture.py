@@ -41,15 +41,19 @@ def test_captured_substeps_replay_like_plain_substeps(device, lists):
     np.testing.assert_allclose(graphed.velocities(), plain.velocities(), rtol=0.0, atol=tol * 1e3)
 
 
+@pytest.mark.parametrize("largest_graph", [32, 4])
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
-def test_frame_graphs_match_the_plain_frame_loop(device, solver):
-    """Simulation.frame_graphs (the default): each batch of substeps is replayed from captured graphs of 2, 4, ...
+def test_frame_graphs_match_the_plain_frame_loop(device, solver, largest_graph, monkeypatch):
+    """Simulation.frame_graphs (the default): each batch of substeps is replayed from captured graphs of 1, 2, 4, ...
     clocked substeps (DFSPH's solver loops are conditional nodes inside them). Without reordering it takes the plain
     loop's substeps and, on the CPU, gives its positions bitwise; with reordering (at batch ends instead of every
     10 substeps) the same particles (by id) end within float rounding for WCSPH, and within a small fraction of the
     spacing for DFSPH, whose iterative solves stop at a tolerance and so amplify rounding differences."""
     if wp.get_device(device).is_cuda and not wp.is_conditional_graph_supported():
         pytest.skip("CUDA conditional graph nodes need CUDA 12.4+ (toolkit and driver)")
+    import warpsph.simulation
+
+    monkeypatch.setattr(warpsph.simulation, "MAX_GRAPH_SUBSTEPS", largest_graph)  # 4: batches repeat the largest
     for reorder_every in (0, 10):
         sims = []
         for graphs in (False, True):
@@ -60,11 +64,37 @@ def test_frame_graphs_match_the_plain_frame_loop(device, solver):
             sims.append(sim)
         plain, graphed = sims
         assert len(graphed._frame_graphs) >= 1 and not plain._frame_graphs
+        assert max(key[0] for key in graphed._frame_graphs) <= largest_graph
         assert graphed.substeps == plain.substeps > 20 and graphed.time == plain.time == pytest.approx(0.06)
         a, b = plain.positions()[np.argsort(plain.ids())], graphed.positions()[np.argsort(graphed.ids())]
         exact = device == "cpu" and reorder_every == 0
         rounding = 1e-5 if solver == "wcsph" else 1e-3  # DFSPH measured 2.7e-4 dx after 31 substeps (CPU)
         np.testing.assert_allclose(b, a, rtol=0.0, atol=0.0 if exact else rounding * plain.model.spacing)
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_frames_shorter_than_a_substep_replay_single_substep_graphs(device, solver):
+    """Frames of about one substep (dense sampling) are batches of one substep: with frame_graphs they replay
+    captured one-substep graphs (one per State parity, each swapping the States) instead of launching from Python,
+    and take the plain loop's substeps and, on the CPU, its positions bitwise."""
+    if wp.get_device(device).is_cuda and not wp.is_conditional_graph_supported():
+        pytest.skip("CUDA conditional graph nodes need CUDA 12.4+ (toolkit and driver)")
+    sims = []
+    for graphs in (False, True):
+        sim = dam_break(dim=2, spacing=0.1 / 12).build(device=device, solver=solver, reorder_every=0)
+        sim.frame_graphs = graphs
+        sim.advance_to(0.01)
+        dt = sim.last_dt
+        for k in range(1, 8):  # frames of 0.7 substeps: batches of one (or two) substeps
+            sim.advance_to(0.01 + 0.7 * dt * k)
+        sims.append(sim)
+    plain, graphed = sims
+    single = [key for key in graphed._frame_graphs if key[0] == 1]
+    assert len(single) == 2 and {key[1] for key in single} == {id(graphed.state), id(graphed._next)}
+    assert graphed.substeps == plain.substeps and graphed.time == plain.time
+    a, b = plain.positions()[np.argsort(plain.ids())], graphed.positions()[np.argsort(graphed.ids())]
+    tol = 0.0 if device == "cpu" else (1e-5 if solver == "wcsph" else 1e-3) * plain.model.spacing
+    np.testing.assert_allclose(b, a, rtol=0.0, atol=tol)
 
 
 def test_frame_graph_stops_a_diverging_run():

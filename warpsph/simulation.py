@@ -24,6 +24,9 @@ from .timestep import Clock
 
 #: substeps launched between two host reads of the device clock (the last ones are no-ops once end_time is hit)
 MAX_SUBSTEPS_PER_SYNC = 32
+#: largest captured graph of substeps (a power of two): a batch of n replays n // MAX_GRAPH_SUBSTEPS of these, then
+#: graphs of 1, 2, 4, ... for the rest. Each size is captured once per State parity, in the run's time.
+MAX_GRAPH_SUBSTEPS = 32
 #: per-particle attributes that ``Simulation.run`` can write with each frame
 FRAME_ATTRIBUTES = ("density", "pressure", "speed")
 USD_MODES = ("auto", "single", "clips")  # UsdCacheWriter's modes
@@ -80,9 +83,11 @@ class Simulation:
             used up the last ``SimulationDiverged`` propagates (the state is then the diverged one, as without retry).
         cfl_halvings: halvings done so far by the retry (0 in a run that never diverged)
         frame_graphs: if True, ``advance_to`` runs its batches of substeps (up to 32 between two host reads of the
-            clock, as without) as replays of captured graphs of 2, 4, ..., 32 clocked substeps (each batch rounded
-            up to even: a substep past the frame's end is a no-op), captured at first use for each size and State
-            parity, so no kernel is launched from Python. The clock, the divergence guard and the reordering run as
+            clock, as without) as replays of captured graphs of 1, 2, 4, ..., 32 clocked substeps (a batch of n is
+            the binary decomposition of n), captured at first use for each size and State parity, so no kernel is
+            launched from Python, even in a batch of one substep (frames not much longer than a substep, as in
+            DFSPH runs sampled densely: its solver loops then run as conditional graph nodes rather than as host
+            loops that read the stop flag after every iteration). The clock, the divergence guard and the reordering run as
             in the plain path (per batch); a retry's halved factors re-capture. Results equal the plain path's but
             for the reordering points (every reorder_every substeps, rounded to a batch). If a capture or launch
             fails the simulation warns and continues without graphs. Default: True on CUDA (H100, 3D dam break,
@@ -262,7 +267,7 @@ class Simulation:
                 if now >= end_time:
                     return
                 batch = 1 if dt <= 0.0 else max(1, min(MAX_SUBSTEPS_PER_SYNC, math.ceil((end_time - now) / dt)))
-                if graphs and batch > 1:
+                if graphs:
                     graphs = self._graphed_substeps(batch, end_time)
                     if graphs:
                         stepped = True
@@ -274,23 +279,27 @@ class Simulation:
                 self.check_divergence()  # on the device; the host reads one flag per batch of substeps
 
     def _graphed_substeps(self, count: int, end_time: float) -> bool:
-        """About ``count`` clocked substeps (rounded up to even: the extra one is a no-op at the frame's end) as
-        replays of captured graphs of 2, 4, ..., MAX_SUBSTEPS_PER_SYNC substeps, then the reordering if it is due.
-        False (and ``frame_graphs`` off, with a warning) if a graph cannot be captured or launched here."""
-        pairs = (count + 1) // 2
-        remaining, size = pairs, 1
+        """``count`` clocked substeps as replays of captured graphs of MAX_GRAPH_SUBSTEPS substeps, then of 1, 2, 4,
+        ... substeps (the binary decomposition of the rest), then the reordering if it is due. False (and
+        ``frame_graphs`` off, with a warning) if a graph cannot be captured or launched here."""
+        full, remaining = divmod(count, MAX_GRAPH_SUBSTEPS)
+        for _ in range(full):
+            if not self._launch_substep_graph(MAX_GRAPH_SUBSTEPS, end_time):
+                return False
+        size = 1
         while remaining:
             if remaining & 1:
-                if not self._launch_substep_graph(2 * size, end_time):
+                if not self._launch_substep_graph(size, end_time):
                     return False
             remaining >>= 1
             size *= 2
-        self._count_substeps_for_reorder(2 * pairs)
+        self._count_substeps_for_reorder(count)
         return True
 
     def _launch_substep_graph(self, substeps: int, end_time: float) -> bool:
-        """Replays (capturing at first use) a graph of ``substeps`` (even) clocked substeps on the current States,
-        towards the clock's ``end_time`` (s)."""
+        """Replays (capturing at first use) a graph of ``substeps`` clocked substeps on the current States, towards
+        the clock's ``end_time`` (s). An odd count leaves the result in the other State, so the two swap, as after
+        a plain substep."""
         # what a capture bakes in: the State and acceleration arrays and the numerics' scalars
         key = (substeps, id(self.state), id(self._next), id(self.solver.external_accelerations),
                id(self.model.numerics))
@@ -305,9 +314,10 @@ class Simulation:
                 solver.step(following, state, None, clock=clock)
                 clock.set_end_time(end_time)
                 with wp.ScopedCapture(device=self.model.device) as capture:
-                    for _ in range(substeps // 2):
-                        solver.step(state, following, None, clock=clock)
-                        solver.step(following, state, None, clock=clock)
+                    source, target = state, following
+                    for _ in range(substeps):
+                        solver.step(source, target, None, clock=clock)
+                        source, target = target, source
                 cached = self._frame_graphs[key] = (capture.graph, (state, following, solver.external_accelerations,
                                                                     self.model.numerics))
             wp.capture_launch(cached[0])
@@ -317,6 +327,8 @@ class Simulation:
                           f"(Simulation.frame_graphs = False)", RuntimeWarning, stacklevel=4)
             self.frame_graphs = False
             return False
+        if substeps % 2:
+            self.state, self._next = self._next, self.state
         return True
 
     def substep(self) -> None:

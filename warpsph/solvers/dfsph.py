@@ -81,6 +81,7 @@ from ..periodic import periodic_mask, wrap_into_box
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity
 from ..terms.wall_extrapolation import WallExtrapolation, wall_velocity_mirrored
+from ..tape import recording_tape
 from ..timestep import Clock, make_displacement_time_step_kernel
 from .step_checks import check_dt, check_states, checked_external_accelerations
 from .wcsph import clamp_into_domain, domain_box, no_velocity_into_wall
@@ -941,7 +942,7 @@ class DFSPHSolver:
         check_states(state_in, state_out, self.particle_count, m.device)
         if clock is None:
             check_dt(dt, m.device)
-        if wp._src.context.runtime.tape is not None:
+        if recording_tape() is not None:
             raise ValueError("DFSPHSolver.step under wp.Tape: its iterative solves reuse their arrays within and "
                              "across steps, so no gradient can be taken through them; differentiate a WCSPH model")
         N = state_in.particle_count

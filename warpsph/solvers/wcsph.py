@@ -35,6 +35,7 @@ from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
 from ..periodic import PeriodicImages, image_count, wrap_into_box
 from ..state import State
+from ..tape import recording_tape
 from ..terms.density_diffusion import density_diffusion_molteni2009
 from ..terms.viscosity import make_pair_viscosity
 from ..terms.wall_extrapolation import WallExtrapolation
@@ -733,7 +734,7 @@ class WCSPHSolver:
                 or s.boundary_pressures.shape[0] != m.boundary_count or s.accelerations.device != m.device:
             raise ValueError(f"scratch must be a StepScratch of this solver ({self.particle_count} particles, "
                              f"{m.boundary_count} wall particles on {m.device}): solver.new_scratch()")
-        tape = wp._src.context.runtime.tape  # the wp.Tape recording now, if any
+        tape = recording_tape()
         if tape is not None:
             if not s.requires_grad:
                 raise ValueError("step under wp.Tape: pass scratch=solver.new_scratch(requires_grad=True), a new one "

@@ -32,6 +32,7 @@ from ..config import SolverConfig
 from ..kernels import kernel_functions
 from ..neighbour_list import entry_functions
 from ..periodic import PeriodicImages, image_count
+from ..tape import recording_tape
 
 
 #: the gather's three sums in one value: weight, pressure sum, velocity sum (x, y, z)
@@ -290,7 +291,7 @@ class WallExtrapolation:
         n = positions.shape[0]
         if self.gather:
             listed = self._listed
-            if wp._src.context.runtime.tape is not None:
+            if recording_tape() is not None:
                 # one marking array serves every step, so a tape's backward pass would read the last step's
                 # marks: under a tape every wall particle is gathered (the same values: unlisted ones sum nothing)
                 listed = self._no_listed
