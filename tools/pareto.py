@@ -91,11 +91,17 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
 def sweep_3d(levels=(8, 12)) -> dict[str, tuple[str, int, dict]]:
     """The 3D mini-sweep at a/dx in ``levels`` (default a/8 and a/12; finer ones, e.g. 16 24 32, are GPU-sized):
     both solvers at their defaults, WCSPH at cfl 1.0 and DFSPH at cfl 1.0 with force_factor 0.32 (its fastest
-    stable 2D setting)."""
+    stable 2D setting), and those fast settings (and DFSPH's defaults) at alpha 0.02 and 0.05."""
     pts = {f"3d {s}/{n}": (s, n, {}) for n in levels for s in ("wcsph", "dfsph")}
     for n in levels:
         pts[f"3d wcsph/{n} cfl=1.0"] = ("wcsph", n, {"cfl": 1.0})
         pts[f"3d dfsph/{n} ff=0.32 cfl=1.0"] = ("dfsph", n, {"cfl": 1.0, "force_factor": 0.32})
+        # the artificial viscosity, as in the 2D sweep, for both solvers at their fast settings (session 10)
+        for a in (0.02, 0.05):
+            pts[f"3d wcsph/{n} cfl=1.0 alpha={a}"] = ("wcsph", n, {"cfl": 1.0, "alpha": a})
+            pts[f"3d dfsph/{n} alpha={a}"] = ("dfsph", n, {"alpha": a})
+            pts[f"3d dfsph/{n} ff=0.32 cfl=1.0 alpha={a}"] = ("dfsph", n, {"cfl": 1.0, "force_factor": 0.32,
+                                                                           "alpha": a})
     return pts
 
 
