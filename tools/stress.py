@@ -10,7 +10,8 @@ defaults: the sound-speed criterion binds in these flows). DFSPH (solver="dfsph"
 the three scenes at the default force_factor 0.08 and the dam break and the dropped column also at force_factor
 0.04, 0.16, 0.32 and 1.0 (dt <= force_factor sqrt(dx / |a|max); at the default 0.08 this criterion, not the CFL
 one, sets dt in these scenes, and 1.0 practically switches it off: dt then stops at max_dt = the 0.01 s sample
-interval), and at artificial viscosity alpha 0.02 and 0.05 (default 0.1; the 3D set-ups at 0.05), each at every
+interval), at artificial viscosity alpha 0.02 and 0.05 (default 0.1; the 3D set-ups at 0.05) and with 2 forced
+density iterations (min_iterations=2, SPlisHSPlasH's; default 0), each at every
 DFSPH CFL factor (0.2..2, dt <= cfl dx / |v|max; default 0.4). The two
 CFL factors are different criteria and are not comparable number for number.
 
@@ -74,7 +75,7 @@ VARIATIONS = [("default", {})] + [(f"c0x{m}", {"c0_multiplier": m}) for m in (0.
 
 
 DFSPH_VARIATIONS = [("default", {})] + [(f"force_factor={f}", {"force_factor": f}) for f in (0.04, 0.16, 0.32, 1.0)] \
-    + [(f"alpha={a}", {"alpha": a}) for a in (0.02, 0.05)]  # session 10
+    + [(f"alpha={a}", {"alpha": a}) for a in (0.02, 0.05)] + [("min_iterations=2", {"min_iterations": 2})]  # session 10
 
 
 
@@ -89,7 +90,8 @@ def default_setups() -> list[tuple[str, str, dict]]:
     out.append(("dfsph colliding_columns default", "colliding_columns", {"solver": "dfsph"}))
     for scene in ("dam_break_3d", "dropped_column_3d"):  # the 3D set-ups at the defaults (DFSPH: and alpha 0.05)
         out += [(f"{scene} default", scene, {"solver": "wcsph"}), (f"dfsph {scene} default", scene, {"solver": "dfsph"}),
-                (f"dfsph {scene} alpha=0.05", scene, {"solver": "dfsph", "alpha": 0.05})]
+                (f"dfsph {scene} alpha=0.05", scene, {"solver": "dfsph", "alpha": 0.05}),
+                (f"dfsph {scene} min_iterations=2", scene, {"solver": "dfsph", "min_iterations": 2})]
     return out
 
 
