@@ -214,6 +214,21 @@ def test_run_summary_reports_iterations(device):
     assert f"per frame {lo} to {hi}" in text
 
 
+def test_iteration_statistics_count_every_solve_at_its_limits(device):
+    """With min = max iterations every solve does exactly that many corrections (the loop stops at the limit, not at
+    the tolerance), so the statistics are known in advance: last, most and total = limit x substeps, per solver."""
+    sim = tank(2, 0.01, (0.05, 0.05), (0.1, 0.1)).build(device=device, solver="dfsph", min_iterations=3,
+                                                        max_iterations=3, divergence_min_iterations=2,
+                                                        divergence_max_iterations=2)
+    sim.advance_to(0.02)
+    stats = sim.solver.iteration_stats()
+    assert sim.substeps > 3
+    assert sim.solver.last_iterations == {"density": 3, "divergence": 2}
+    assert stats["density_iterations_most"] == 3 and stats["divergence_iterations_most"] == 2
+    assert stats["density_iterations_total"] == 3 * sim.substeps
+    assert stats["divergence_iterations_total"] == 2 * sim.substeps
+
+
 @pytest.mark.parametrize("keywords, name", [
     ({"density": "continuity"}, "density"),
     ({"boundary_density": "mirrored"}, "boundary_density"),

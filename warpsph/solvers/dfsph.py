@@ -413,6 +413,8 @@ def warm_start_stiffness(
     active: wp.array(dtype=wp.int32),  # (1,)
     neighbour_counts: wp.array(dtype=wp.int32),  # (N,), as for the divergence solve's deficient neighbourhoods
     min_neighbours: int,
+    residual_sum: wp.array(dtype=wp.int64),  # (1,), out: 0 (the marking source pass added to it)
+    iterations: wp.array(dtype=wp.int32),  # (1,), out: 0 (the solve's correction counter)
 ):
     """Warm start (2017 Sec. 4.3): k_i = fraction * K_i^prev * min(dt / dt_prev, 1) where the particle is compressed.
     The ratio carries the pressure over (K ~ p dt); it is capped at 1 because after a step clipped short to a frame's
@@ -422,8 +424,12 @@ def warm_start_stiffness(
     neighbours sit near the edge of the support has a huge alpha_i (1 / |grad W|^2), so last step's K_i carried to
     a step where it is nearer them kicks it by K_i |grad W_now| ~ v |grad W_now| / |grad W_then| (measured: an
     isolated particle at 1.6 m/s towards a wall left at 53 m/s, the 2D dam break at a/40); its own solve, a single
-    Jacobi update, removes just its approach velocity."""
+    Jacobi update, removes just its approach velocity. Thread 0 also resets the solve's two counters (one launch
+    fewer each than separate fills: graph nodes that cost as much as a small kernel on a GPU)."""
     i = wp.tid()
+    if i == 0:
+        residual_sum[0] = wp.int64(0)
+        iterations[0] = 0
     if active[0] == 0:  # a no-op step keeps the previous totals for the next step
         stiffness[i] = 0.0
         return
@@ -451,8 +457,12 @@ def solver_condition(
     iterations: wp.array(dtype=wp.int32),  # (1,), corrections done in this solve
     average_error: wp.array(dtype=wp.float32),  # (1,), out: mean_i e_i of the last residual pass (active steps)
     keep_going: wp.array(dtype=wp.int32),  # (1,), out: the loop condition
+    last: wp.array(dtype=wp.int32),  # (1,), out when the solve ends: its corrections
+    total: wp.array(dtype=wp.int32),  # (1,), accumulated since the start
+    most: wp.array(dtype=wp.int32),  # (1,), the largest single solve since the start
 ):
-    """Loop condition of Algs. 2-3: iterate while (mean error > eta or iterations < min) and iterations < max."""
+    """Loop condition of Algs. 2-3: iterate while (mean error > eta or iterations < min) and iterations < max. When
+    the solve ends on an active step, its iteration count goes into the statistics (a no-op step leaves them)."""
     n = iterations[0] + increment
     iterations[0] = n
     eta = residual_threshold(tolerance, dt_reference[0], per_time)
@@ -466,18 +476,7 @@ def solver_condition(
         if n < min_iterations or average > eta:
             go = 1
     keep_going[0] = go
-
-
-@wp.kernel
-def count_iterations(
-    iterations: wp.array(dtype=wp.int32),  # (1,), this solve's
-    active: wp.array(dtype=wp.int32),  # (1,), a no-op step leaves the statistics alone
-    last: wp.array(dtype=wp.int32),  # (1,), the last (non-trivial) step's
-    total: wp.array(dtype=wp.int32),  # (1,), accumulated since the start
-    most: wp.array(dtype=wp.int32),  # (1,), the largest single solve since the start
-):
-    if active[0] != 0:
-        n = iterations[0]
+    if active[0] != 0 and go == 0:
         last[0] = n
         total[0] = total[0] + n
         most[0] = wp.max(most[0], n)
@@ -867,7 +866,8 @@ class DFSPHSolver:
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
                              *self._list_args]
         condition_inputs = [[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
-                             self._active, iterations, error, self._keep_going] for increment in (0, 1)]
+                             self._active, iterations, error, self._keep_going, last, total, most]
+                            for increment in (0, 1)]
         if m.device.is_cpu:
             # on the CPU the loop's launches are recorded once per set of arrays (wp.launch(record_cmd=True)) and
             # replayed: a replay skips the argument packing, most of a small launch's cost there, where the loop
@@ -902,19 +902,18 @@ class DFSPHSolver:
             def condition(increment: int):
                 wp.launch(solver_condition, dim=1, device=m.device, inputs=condition_inputs[increment])
 
-        iterations.zero_()
-        self._residual_sum.zero_()
-        if n.warm_start:
+        if n.warm_start:  # the warm-start pass resets the counters (the marking pass adds to the residual sum)
             source()  # k_i > 0 marks the compressed particles the warm start acts on
-            self._residual_sum.zero_()
             wp.launch(warm_start_stiffness, dim=N, device=m.device,
                       inputs=[self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active,
-                              self.neighbour_counts, self.min_neighbours])
+                              self.neighbour_counts, self.min_neighbours, self._residual_sum, iterations])
             correct()
         else:
+            iterations.zero_()
+            self._residual_sum.zero_()
             totals.zero_()
         source()
-        condition(0)
+        condition(0)  # the statistics are recorded by the condition pass that ends the solve
 
         def iteration():
             correct()
@@ -922,7 +921,6 @@ class DFSPHSolver:
             condition(1)
 
         wp.capture_while(self._keep_going, iteration)
-        wp.launch(count_iterations, dim=1, device=m.device, inputs=[iterations, self._active, last, total, most])
 
     def step(self, state_in: State, state_out: State, dt, clock: Clock | None = None) -> None:
         """Advances ``state_in`` by one substep into ``state_out``.
