@@ -34,13 +34,9 @@ def dam_break_module():
     return module
 
 
-def timed_run(db, spacing, solver, setting, value, device):
-    numerics = {} if setting == "frame_graphs" else {setting: value}
-    scene = db.make_scene(dim=3, spacing=spacing)
-    scene.kinematic_viscosity = 1.0e-6  # so that DFSPH's wall-velocity pass runs too
-    sim = scene.build(device=device, solver=solver, **numerics)
-    if setting == "frame_graphs":
-        sim.frame_graphs = value
+def steady_state_run(sim, spacing):
+    """(wall s, substeps) of 4 frames of ``sim`` after 3 untimed ones (every graph size and parity captured, the
+    particles reordered, the kernels loaded); a frame is 4 x ``spacing`` (m) in ms of simulated time."""
     frame = 4.0 * spacing  # s of simulated time per frame (10 ms at 2.5 mm)
     for k in range(1, 4):
         sim.advance_to(k * frame)
@@ -49,7 +45,17 @@ def timed_run(db, spacing, solver, setting, value, device):
     for k in range(4, 8):
         sim.advance_to(k * frame)
     wp.synchronize()
-    seconds, substeps = time.perf_counter() - t0, sim.substeps - s0
+    return time.perf_counter() - t0, sim.substeps - s0
+
+
+def timed_run(db, spacing, solver, setting, value, device):
+    numerics = {} if setting == "frame_graphs" else {setting: value}
+    scene = db.make_scene(dim=3, spacing=spacing)
+    scene.kinematic_viscosity = 1.0e-6  # so that DFSPH's wall-velocity pass runs too
+    sim = scene.build(device=device, solver=solver, **numerics)
+    if setting == "frame_graphs":
+        sim.frame_graphs = value
+    seconds, substeps = steady_state_run(sim, spacing)
     return {"spacing_m": spacing, "fluid": sim.fluid_count, "walls": sim.model.boundary_count, "solver": solver,
             "setting": setting, "value": value, "substeps": substeps, "wall_s": seconds,
             "ms_per_substep": 1e3 * seconds / max(substeps, 1)}

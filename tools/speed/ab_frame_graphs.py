@@ -14,7 +14,6 @@ own process, twice, interleaved (session 10's plan: docs/speed_log.md, "One-subs
 import json
 import pathlib
 import sys
-import time
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 SHORT_POINTS = ("a/10 cfl=1.0", "a/15 cfl=1.0", "cfl=1.0", "a/40 cfl=1.0", "default/20", "dfsph/10", "dfsph/15",
@@ -27,6 +26,7 @@ def main(argv):
     if variant.startswith("code="):
         sys.path.insert(0, variant[len("code="):])
     sys.path.insert(1, str(REPO / "tools"))
+    sys.path.insert(2, str(REPO / "tools" / "speed"))
     import warp as wp
 
     wp.config.quiet = True
@@ -53,21 +53,14 @@ def main(argv):
             print(json.dumps({**common, "point": name, "wall_s": row["wall_time_s"], "substeps": row.get("substeps"),
                               "front_error": row["front_error"]}), flush=True)
         return
+    from ab_cuda_defaults import steady_state_run
     from warpsph.cli import load_scene_module
 
     dam_break = load_scene_module(REPO / "scenes" / "dam_break.py")
     spacing = float(argv[3]) if len(argv) > 3 else 0.0025
     for solver in ("wcsph", "dfsph"):
         sim = dam_break.make_scene(dim=3, spacing=spacing).build(device=device, solver=solver)
-        frame = 4.0 * spacing  # s of simulated time per frame (10 ms at 2.5 mm), as tools/speed/ab_cuda_defaults.py
-        for k in range(1, 4):
-            sim.advance_to(k * frame)
-        wp.synchronize()
-        s0, t0 = sim.substeps, time.perf_counter()
-        for k in range(4, 8):
-            sim.advance_to(k * frame)
-        wp.synchronize()
-        seconds, substeps = time.perf_counter() - t0, sim.substeps - s0
+        seconds, substeps = steady_state_run(sim, spacing)
         print(json.dumps({**common, "solver": solver, "fluid": sim.fluid_count, "substeps": substeps,
                           "ms_per_substep": 1e3 * seconds / max(substeps, 1)}), flush=True)
 
