@@ -87,8 +87,8 @@ class Simulation:
             the binary decomposition of n), captured at first use for each size and State parity, so no kernel is
             launched from Python, even in a batch of one substep (frames not much longer than a substep, as in
             DFSPH runs sampled densely: its solver loops then run as conditional graph nodes rather than as host
-            loops that read the stop flag after every iteration). The clock, the divergence guard and the reordering run as
-            in the plain path (per batch); a retry's halved factors re-capture. Results equal the plain path's but
+            loops that read the stop flag after every iteration). The clock, the divergence guard and the
+            reordering run as in the plain path (per batch); a retry's halved factors re-capture. Results equal the plain path's but
             for the reordering points (every reorder_every substeps, rounded to a batch). If a capture or launch
             fails the simulation warns and continues without graphs. Default: True on CUDA (H100, 3D dam break,
             steady state: WCSPH 0.89x at 64k fluid particles, DFSPH 0.95x, both 1.0x at 1M; DFSPH's Pareto runs
