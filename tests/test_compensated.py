@@ -44,17 +44,23 @@ def test_add_with_carry_keeps_every_step(device):
     assert plain_error.max() > 0.5  # what the carry is for: the plain sum stalls at x = 1 m
 
 
+def drifting_lattice(u: float) -> ws.Scene:
+    """A lattice (dx = 0.01 m) filling a 0.1 x 0.08 m box periodic in x and y, without gravity, at u m/s along x."""
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, 0.0), periodic=("x", "y"))
+    scene.add_tank((0.0, 0.0), (0.1, 0.08))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.08), velocity=(u, 0.0))
+    return scene
+
+
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_slow_lattice_moves_as_one_across_binades(device, solver):
     """A periodic lattice (x up to 0.1 m) drifting at u = 1e-5 m/s with dt = 2.5e-4 s moves 2.5e-9 m per step: half
     an ulp of x is 3.7e-9 m for 0.0625 <= x < 0.1 (a plain float32 drift leaves those particles where they are),
     1.9e-9 m for 0.031 <= x < 0.0625 (each step rounds to 3.7e-9 m: 48 % fast). With the carry every particle
     moves u t to 1 % after 200 steps, and the lattice keeps its spacing."""
-    dx, u, dt = 0.01, 1.0e-5, 2.5e-4
-    scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0), periodic=("x", "y"))
-    scene.add_tank((0.0, 0.0), (0.1, 0.08))
-    scene.add_fluid_block((0.0, 0.0), (0.1, 0.08), velocity=(u, 0.0))
-    sim = scene.build(device=device, solver=solver, c0=10.0, alpha=0.0, max_dt=dt, cfl=10.0, force_factor=10.0)
+    u, dt = 1.0e-5, 2.5e-4
+    sim = drifting_lattice(u).build(device=device, solver=solver, c0=10.0, alpha=0.0, max_dt=dt, cfl=10.0,
+                                    force_factor=10.0)
     x0 = sim.positions().astype(np.float64)
     t_end = 200 * dt
     sim.advance_to(t_end)
@@ -68,11 +74,7 @@ def test_slow_lattice_moves_as_one_across_binades(device, solver):
 def test_checkpoint_keeps_the_carry_and_reads_old_files_as_zero(tmp_path):
     """The carry is saved with the State, so a resumed run repeats the uninterrupted one bitwise; a file written
     before the carry existed resumes from exact positions (carry 0)."""
-    dx = 0.01
-    scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0), periodic=("x", "y"))
-    scene.add_tank((0.0, 0.0), (0.1, 0.08))
-    scene.add_fluid_block((0.0, 0.0), (0.1, 0.08), velocity=(1.0e-5, 0.0))
-    sim = scene.build(device="cpu", c0=10.0, alpha=0.0, max_dt=2.5e-4)
+    sim = drifting_lattice(1.0e-5).build(device="cpu", c0=10.0, alpha=0.0, max_dt=2.5e-4)
     sim.advance_to(0.01)
     assert np.abs(sim.state.position_carry.numpy()).max() > 0.0
     path = sim.save(tmp_path / "run.npz")

@@ -32,7 +32,7 @@ def main(argv):
     wp.config.quiet = True
     import warpsph.simulation as simulation
 
-    if variant not in ("plain",) and not variant.startswith("code="):
+    if variant != "plain" and not variant.startswith("code="):
         simulation.MAX_GRAPH_SUBSTEPS = int(variant)
     if variant == "plain":
         original = simulation.Simulation.__init__
