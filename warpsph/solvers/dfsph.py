@@ -81,6 +81,7 @@ from ..periodic import periodic_mask, wrap_into_box
 from ..state import State
 from ..terms.viscosity import make_pair_viscosity
 from ..terms.wall_extrapolation import WallExtrapolation, wall_velocity_mirrored
+from ..replay import LaunchReplays
 from ..tape import recording_tape
 from ..timestep import Clock, make_displacement_time_step_kernel
 from .step_checks import check_dt, check_states, checked_external_accelerations
@@ -200,10 +201,6 @@ def make_density_factor_kernel(cfg: SolverConfig):
 
 #: steps of the fixed-point residual per threshold eta (the mean error is resolved to eta / 2^20)
 RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
-#: recorded solver-loop launches kept per solver (two solves x the two States a Simulation alternates, with room)
-MAX_RECORDED_LOOPS = 16
-
-
 def residual_cap(particle_count: int) -> float:
     """The largest e_i / eta one particle adds to the fixed-point residual: 2^42 / N, so that N particles at the
     cap sum to 2^62 steps, inside int64. Only a diverged particle reaches it (N = 1e8: 4.4e4 eta, 22 rho0 of
@@ -734,7 +731,7 @@ class DFSPHSolver:
         self.clamp_count = zeros(1, wp.int32)
         self._dt_fixed = zeros(1, wp.float32)
         self._solve_dt = zeros(1, wp.float32)  # s, the density solve's horizon (phase 6), >= the step
-        self._loop_commands = {}  # the solver loops' recorded launches, per set of arrays (_solve)
+        self._launches = LaunchReplays(device)  # the step's launches, replayed from records on the CPU
         self._dt_previous = wp.array([n.max_dt], dtype=wp.float32, device=device)
         self._active = zeros(1, wp.int32)
         self._residual_sum = zeros(1, wp.int64)  # fixed point: steps of eta / 2^20 (make_source_kernel)
@@ -830,10 +827,10 @@ class DFSPHSolver:
         bgrid, bpos, bvol = self._boundary_args()
         if self.neighbours is not None:
             self.neighbours.build(self.grid.id, state.positions)
-        wp.launch(self._density_factor_kernel, dim=state.particle_count, device=m.device,
-                  inputs=[self.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
-                          m.gradient_scale, m.rest_density, self.wall_factor, state.densities, self.factors,
-                          self.neighbour_counts, *self._list_args])
+        self._launches.launch(self._density_factor_kernel, state.particle_count,
+                              [self.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
+                               m.gradient_scale, m.rest_density, self.wall_factor, state.densities, self.factors,
+                               self.neighbour_counts, *self._list_args])
 
     def _solve(self, state: State, velocities: wp.array, divergence: bool, dt_array: wp.array,
                step_dt: wp.array | None = None) -> None:
@@ -868,45 +865,23 @@ class DFSPHSolver:
         condition_inputs = [[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
                              self._active, iterations, error, self._keep_going, last, total, most]
                             for increment in (0, 1)]
-        if m.device.is_cpu:
-            # on the CPU the loop's launches are recorded once per set of arrays (wp.launch(record_cmd=True)) and
-            # replayed: a replay skips the argument packing, most of a small launch's cost there, where the loop
-            # body runs from Python at every iteration (2D dam break, a/10: 2.4-2.5 -> 1.4-1.7 ms per substep). On
-            # CUDA the frame graphs capture the loop once; there the plain launches stay (the form measured on GPUs)
-            key = (divergence, id(state), id(velocities), id(dt_source), int(self.grid.id), N, tolerance, lo, hi)
-            cached = self._loop_commands.get(key)
-            if cached is None:
-                if len(self._loop_commands) >= MAX_RECORDED_LOOPS:  # states a caller keeps replacing: start afresh
-                    self._loop_commands.clear()
-                commands = (
-                    wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs, record_cmd=True),
-                    wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs,
-                              record_cmd=True),
-                    *(wp.launch(solver_condition, dim=1, device=m.device, inputs=inputs, record_cmd=True)
-                      for inputs in condition_inputs))
-                # the objects of the key are kept with the commands, so that no id in the key is reused by another
-                # State while its entry lives (the commands would run on the old arrays)
-                cached = self._loop_commands[key] = (commands, (state, velocities, dt_source))
-            source_command, correction_command, *condition_commands = cached[0]
-            source, correct = source_command.launch, correction_command.launch
+        # on the CPU the loop body's launches are replayed from records (warpsph.replay): it runs from Python at
+        # every iteration (2D dam break, a/10: 2.4-2.5 -> 1.4-1.7 ms per substep). On CUDA the frame graphs capture
+        # the loop once; there the plain launches stay (the form measured on GPUs)
+        launches = self._launches
+        source = launches.command(kernel, N, source_inputs)
+        correct = launches.command(self._correction_kernel, N, correction_inputs)
+        conditions = [launches.command(solver_condition, 1, inputs) for inputs in condition_inputs]
 
-            def condition(increment: int):
-                condition_commands[increment].launch()
-        else:
-            def source():
-                wp.launch(kernel, dim=N, device=m.device, inputs=source_inputs)
-
-            def correct():
-                wp.launch(self._correction_kernel, dim=N, device=m.device, inputs=correction_inputs)
-
-            def condition(increment: int):
-                wp.launch(solver_condition, dim=1, device=m.device, inputs=condition_inputs[increment])
+        def condition(increment: int):
+            conditions[increment]()
 
         if n.warm_start:  # the warm-start pass resets the counters (the marking pass adds to the residual sum)
             source()  # k_i > 0 marks the compressed particles the warm start acts on
-            wp.launch(warm_start_stiffness, dim=N, device=m.device,
-                      inputs=[self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active,
-                              self.neighbour_counts, self.min_neighbours, self._residual_sum, iterations])
+            self._launches.launch(warm_start_stiffness, N,
+                                  [self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous,
+                                   self._active, self.neighbour_counts, self.min_neighbours, self._residual_sum,
+                                   iterations])
             correct()
         else:
             iterations.zero_()
@@ -945,7 +920,7 @@ class DFSPHSolver:
                              "across steps, so no gradient can be taken through them; differentiate a WCSPH model")
         N = state_in.particle_count
         if clock is not None:
-            wp.launch(step_activity_clock, dim=1, device=m.device, inputs=[clock.end_time, clock.time, self._active])
+            self._launches.launch(step_activity_clock, 1, [clock.end_time, clock.time, self._active])
             dt_array = clock.dt
         else:
             if isinstance(dt, wp.array):
@@ -953,7 +928,7 @@ class DFSPHSolver:
             else:
                 self._dt_fixed.fill_(float(dt))
                 dt_array = self._dt_fixed
-            wp.launch(step_activity_fixed, dim=1, device=m.device, inputs=[dt_array, self._active])
+            self._launches.launch(step_activity_fixed, 1, [dt_array, self._active])
         # 1-3: grid, density, factor on x_n
         self.compute_density(state_in)
         velocities = state_out.velocities  # v_n, corrected in place into v* and then v_{n+1}
@@ -972,20 +947,21 @@ class DFSPHSolver:
                                self._list_args[2])
         self.max_speed.zero_()
         self.max_acceleration.zero_()
-        wp.launch(self._nonpressure_kernel, dim=N, device=m.device,
-                  inputs=[self.grid.id, state_in.positions, velocities, state_in.masses, state_in.densities, bgrid,
-                          bpos, bvol, m.support_radius, m.gradient_scale, m.rest_density, c.gravity,
-                          c.kinematic_viscosity, c.alpha, m.speed_of_sound, self.external_accelerations,
-                          self.accelerations, self.max_speed,
-                          self.max_acceleration, *self._list_args, m.boundary_normals, self.boundary_velocities])
+        self._launches.launch(self._nonpressure_kernel, N,
+                              [self.grid.id, state_in.positions, velocities, state_in.masses, state_in.densities, bgrid,
+                               bpos, bvol, m.support_radius, m.gradient_scale, m.rest_density, c.gravity,
+                               c.kinematic_viscosity, c.alpha, m.speed_of_sound, self.external_accelerations,
+                               self.accelerations, self.max_speed, self.max_acceleration, *self._list_args,
+                               m.boundary_normals, self.boundary_velocities])
         # 6: time step
         if clock is not None:
-            wp.launch(self._time_step_kernel, dim=1, device=m.device,
-                      inputs=[self.max_speed, self.max_acceleration, m.spacing, m.smoothing_length,
-                              c.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt, clock.end_time, clock.time,
-                              clock.dt, clock.cfl_dt, clock.substeps, clock.running, self._solve_dt])
+            self._launches.launch(self._time_step_kernel, 1,
+                                  [self.max_speed, self.max_acceleration, m.spacing, m.smoothing_length,
+                                   c.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt,
+                                   clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps, clock.running,
+                                   self._solve_dt])
         # 7: predicted velocity
-        wp.launch(predict_velocity, dim=N, device=m.device, inputs=[velocities, self.accelerations, dt_array])
+        self._launches.launch(predict_velocity, N, [velocities, self.accelerations, dt_array])
         # 8: constant density, over the incompressible step (phase 6's horizon: CFL, force criterion, max_dt; not
         # the viscous criterion, not the clipping to the frame's end). A step shortened to hit a frame's end
         # (possibly to microseconds) would otherwise remove the whole compression in that short time, with a
@@ -998,8 +974,9 @@ class DFSPHSolver:
         self._solve(state_in, velocities, False, solve_dt, dt_array)
         # 9: drift
         lower, upper = domain_box(m)
-        wp.launch(self._drift_kernel, dim=N, device=m.device,
-                  inputs=[state_in.positions, state_in.masses, state_in.ids, state_in.densities, state_in.pressures,
-                          self.density_totals, dt_array, lower, upper, velocities, state_out.positions,
-                          state_out.masses, state_out.ids, state_out.pressures, self._dt_previous, self.clamp_count,
-                          state_out.densities, state_in.position_carry, state_out.position_carry])
+        self._launches.launch(self._drift_kernel, N,
+                              [state_in.positions, state_in.masses, state_in.ids, state_in.densities,
+                               state_in.pressures, self.density_totals, dt_array, lower, upper, velocities,
+                               state_out.positions, state_out.masses, state_out.ids, state_out.pressures,
+                               self._dt_previous, self.clamp_count, state_out.densities, state_in.position_carry,
+                               state_out.position_carry])

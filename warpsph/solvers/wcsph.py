@@ -34,6 +34,7 @@ from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
 from ..periodic import PeriodicImages, image_count, wrap_into_box
+from ..replay import LaunchReplays
 from ..state import State
 from ..tape import recording_tape
 from ..terms.density_diffusion import density_diffusion_molteni2009
@@ -620,6 +621,7 @@ class WCSPHSolver:
         self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
         self._no_boundary = (wp.zeros(0, dtype=wp.vec3, device=device), wp.zeros(0, dtype=wp.float32, device=device))
         self._no_list = (wp.zeros((0, 0), dtype=wp.int32, device=device), wp.zeros(0, dtype=wp.int32, device=device))
+        self._launches = LaunchReplays(device)  # the step's launches, replayed from records on the CPU
 
     def carried_arrays(self) -> dict:
         """The solver's arrays that carry over from one step to the next (saved by checkpoints, restored by frame
@@ -678,14 +680,14 @@ class WCSPHSolver:
         if s.neighbours is not None:
             s.neighbours.build(s.grid.id, state.positions)
         if self._pressure_kernel is not None:
-            wp.launch(self._pressure_kernel, dim=state.particle_count, device=m.device,
-                      inputs=[state.densities, m.rest_density, m.coefficients.stiffness, state.pressures])
+            self._launches.launch(self._pressure_kernel, state.particle_count,
+                                  [state.densities, m.rest_density, m.coefficients.stiffness, state.pressures])
             return
         bgrid, bpos, bvol = self._boundary_args()
-        wp.launch(self._density_kernel, dim=state.particle_count, device=m.device,
-                  inputs=[s.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
-                          m.rest_density, m.coefficients.stiffness, state.densities, state.pressures,
-                          *self._list_args(s)])
+        self._launches.launch(self._density_kernel, state.particle_count,
+                              [s.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
+                               m.rest_density, m.coefficients.stiffness, state.densities, state.pressures,
+                               *self._list_args(s)])
 
     def compute_accelerations(self, state: State, scratch: StepScratch | None = None) -> None:
         """Phase 3 on ``state`` (after ``compute_density`` with the same scratch): fills ``scratch.accelerations``
@@ -701,13 +703,12 @@ class WCSPHSolver:
                                s.boundary_velocities, *self._list_args(s)[::2])
         s.max_speed.zero_()
         s.max_acceleration.zero_()
-        wp.launch(self._acceleration_kernel, dim=state.particle_count, device=m.device,
-                  inputs=[s.grid.id, state.positions, state.velocities, state.masses, state.densities,
-                          state.pressures, bgrid, bpos, bvol, s.boundary_pressures, m.support_radius,
-                          m.gradient_scale, m.rest_density, m.speed_of_sound,
-                          c.gravity, c.kinematic_viscosity, c.alpha, self.external_accelerations, s.accelerations,
-                          s.max_speed, s.max_acceleration, s.boundary_velocities, *self._list_args(s),
-                          m.boundary_normals])
+        self._launches.launch(self._acceleration_kernel, state.particle_count,
+                              [s.grid.id, state.positions, state.velocities, state.masses, state.densities,
+                               state.pressures, bgrid, bpos, bvol, s.boundary_pressures, m.support_radius,
+                               m.gradient_scale, m.rest_density, m.speed_of_sound, c.gravity, c.kinematic_viscosity,
+                               c.alpha, self.external_accelerations, s.accelerations, s.max_speed, s.max_acceleration,
+                               s.boundary_velocities, *self._list_args(s), m.boundary_normals])
 
     def step(self, state_in: State, state_out: State, dt, clock: Clock | None = None,
              scratch: StepScratch | None = None) -> None:
@@ -750,10 +751,11 @@ class WCSPHSolver:
         self.compute_accelerations(state_in, s)
         if clock is not None:
             n = m.numerics
-            wp.launch(self._time_step_kernel, dim=1, device=m.device,
-                      inputs=[s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
-                              m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt,
-                              clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps, clock.running])
+            self._launches.launch(self._time_step_kernel, 1,
+                                  [s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
+                                   m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor,
+                                   n.max_dt, clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps,
+                                   clock.running])
             dt_array = clock.dt
         elif isinstance(dt, wp.array):
             dt_array = dt
@@ -761,10 +763,10 @@ class WCSPHSolver:
             s.dt_fixed.fill_(float(dt))
             dt_array = s.dt_fixed
         lower, upper = domain_box(self.model)
-        wp.launch(self._integrate_kernel, dim=state_in.particle_count, device=m.device,
-                  inputs=[state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
-                          dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
-                          state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry])
+        self._launches.launch(self._integrate_kernel, state_in.particle_count,
+                              [state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
+                               dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
+                               state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry])
         self.continuity_pass(state_in, state_out, dt_array, s)
 
 
@@ -779,10 +781,10 @@ class WCSPHSolver:
         s = scratch
         lower, upper = domain_box(self.model)
         bgrid, bpos, bvol = self._boundary_args()
-        wp.launch(self._continuity_kernel, dim=state_in.particle_count, device=m.device,
-                  inputs=[s.grid.id, state_in.positions, state_out.velocities, state_in.masses,
-                          state_in.densities, bgrid, bpos, bvol, m.support_radius, m.gradient_scale, dt_array, lower, upper,
-                          state_out.positions, state_out.densities, self.clamp_count,
-                          m.coefficients.gravity, m.rest_density, m.coefficients.stiffness,
-                          m.numerics.density_diffusion * m.smoothing_length * m.speed_of_sound,
-                          *self._list_args(s), state_in.position_carry, state_out.position_carry])
+        self._launches.launch(self._continuity_kernel, state_in.particle_count,
+                              [s.grid.id, state_in.positions, state_out.velocities, state_in.masses, state_in.densities,
+                               bgrid, bpos, bvol, m.support_radius, m.gradient_scale, dt_array, lower, upper,
+                               state_out.positions, state_out.densities, self.clamp_count, m.coefficients.gravity,
+                               m.rest_density, m.coefficients.stiffness,
+                               m.numerics.density_diffusion * m.smoothing_length * m.speed_of_sound,
+                               *self._list_args(s), state_in.position_carry, state_out.position_carry])

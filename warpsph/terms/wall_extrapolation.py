@@ -32,6 +32,7 @@ from ..config import SolverConfig
 from ..kernels import kernel_functions
 from ..neighbour_list import entry_functions
 from ..periodic import PeriodicImages, image_count
+from ..replay import LaunchReplays
 from ..tape import recording_tape
 
 
@@ -270,6 +271,7 @@ class WallExtrapolation:
         self.pressures = bool(pressures)
         self.mirrored_velocity = wall_velocity_mirrored(cfg)
         self.gather = bool(cfg.wall_gather)
+        self._launches = LaunchReplays(device)  # replayed from records on the CPU (warpsph.replay)
         if self.gather:
             self._gather_kernel = make_wall_gather_kernel(cfg, self.pressures)
             # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
@@ -297,11 +299,10 @@ class WallExtrapolation:
                 listed = self._no_listed
             elif listed.shape[0] > 0:
                 listed.zero_()
-                wp.launch(self._mark_kernel, dim=n, device=self.device, record_tape=False,
-                          inputs=[entries, wall_counts, listed])
-            wp.launch(self._gather_kernel, dim=self.boundary_count, device=self.device,
-                      inputs=[fluid_grid, positions, densities, pressures, velocities, boundary_positions, h,
-                              gravity, boundary_pressures, boundary_velocities, listed])
+                self._launches.launch(self._mark_kernel, n, [entries, wall_counts, listed])
+            self._launches.launch(self._gather_kernel, self.boundary_count,
+                                  [fluid_grid, positions, densities, pressures, velocities, boundary_positions, h,
+                                   gravity, boundary_pressures, boundary_velocities, listed])
             return
         weight, pressure_sum, velocity_sum = sums
         weight.zero_()
@@ -309,8 +310,8 @@ class WallExtrapolation:
             pressure_sum.zero_()
         if self.mirrored_velocity:
             velocity_sum.zero_()
-        wp.launch(self._scatter_kernel, dim=n, device=self.device,
-                  inputs=[fluid_grid, positions, densities, pressures, boundary_grid, boundary_positions, h, gravity,
-                          weight, pressure_sum, velocities, velocity_sum, entries, wall_counts])
-        wp.launch(self._finish_kernel, dim=self.boundary_count, device=self.device,
-                  inputs=[weight, pressure_sum, velocity_sum, boundary_pressures, boundary_velocities])
+        self._launches.launch(self._scatter_kernel, n,
+                              [fluid_grid, positions, densities, pressures, boundary_grid, boundary_positions, h,
+                               gravity, weight, pressure_sum, velocities, velocity_sum, entries, wall_counts])
+        self._launches.launch(self._finish_kernel, self.boundary_count,
+                              [weight, pressure_sum, velocity_sum, boundary_pressures, boundary_velocities])

@@ -1,0 +1,81 @@
+"""Replayed launches on the CPU: ``wp.launch`` packs every argument at every call (about 20-30 us a launch on the
+CPU, most of a small kernel's cost there); a record (``wp.launch(record_cmd=True)``) keeps the packed arguments and
+is launched again without that work.
+
+``LaunchReplays.launch(kernel, dim, inputs)`` stands in for ``wp.launch``. On the CPU it keeps one record per kernel,
+dimension and arguments, and replays it: arrays are keyed by identity (a record holds their pointers; the entry keeps
+the arrays alive, so no id is reused while it lives), numbers and vectors by value (a record holds the values packed
+at recording). A replay therefore runs exactly the launch ``wp.launch`` would. On CUDA, under a ``wp.Tape`` (a replay
+is not taped) and during a graph capture it is plain ``wp.launch``: CUDA substeps run as captured graphs
+(``Simulation.frame_graphs``), where launch overhead is paid once per capture.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import warp as wp
+
+from .tape import recording_tape
+
+#: records kept per LaunchReplays before it starts afresh (the two States a Simulation alternates give two sets of
+#: arguments per launch site; a caller that keeps passing new arrays would otherwise grow the cache without bound)
+MAX_RECORDS = 256
+
+#: whether LaunchReplays made from now on replay on the CPU (False: plain wp.launch everywhere, for A/B runs and the
+#: tests that compare the two)
+REPLAY_ON_CPU = True
+
+_VALUE_TYPES = (int, float, bool)
+
+
+def _argument_key(value):
+    """What identifies ``value`` in a record: arrays (and anything else) by identity, numbers, Warp scalars and Warp
+    vectors by value."""
+    kind = type(value)
+    if kind in _VALUE_TYPES:
+        return value
+    if isinstance(value, wp.array):
+        return id(value)
+    if wp.types.type_is_vector(kind):
+        return (kind, tuple(value))
+    if wp.types.type_is_scalar(kind):
+        return (kind, value.value)
+    return id(value)
+
+
+class LaunchReplays:
+    """Launches of one solver on one device, replayed from records on the CPU (see the module docstring).
+
+    Attributes:
+        device: the Warp device launched on
+        replaying: True on the CPU (records kept and replayed), False on CUDA (plain ``wp.launch``) or with
+            ``REPLAY_ON_CPU`` off when it was made
+    """
+
+    def __init__(self, device):
+        self.device = wp.get_device(device)
+        self.replaying = self.device.is_cpu and REPLAY_ON_CPU
+        self._records = {}  # key -> (record, the inputs, kept alive so that no id in the key is reused)
+
+    def launch(self, kernel, dim: int, inputs: list) -> None:
+        """``wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)``, replayed from a record on the CPU."""
+        self.command(kernel, dim, inputs)()
+
+    def command(self, kernel, dim: int, inputs: list):
+        """The launch of ``kernel`` over ``dim`` threads with ``inputs`` as a callable of no arguments, for a loop
+        that runs it many times: on the CPU the record's replay, else ``wp.launch``."""
+        if not self.replaying or recording_tape() is not None:
+            return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device)
+        key = (kernel, dim, *map(_argument_key, inputs))
+        entry = self._records.get(key)
+        if entry is None:
+            if len(self._records) >= MAX_RECORDS:
+                self._records.clear()
+            record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+            entry = self._records[key] = (record.launch, list(inputs))
+        return entry[0]
+
+    def clear(self) -> None:
+        """Drops every record (and the references they keep)."""
+        self._records.clear()
