@@ -33,6 +33,7 @@ import warp as wp
 
 from .config import SolverConfig
 from .periodic import PeriodicImages, image_count, image_shift
+from .replay import LaunchReplays
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
 #: fluid at rest density, fluid and wall together): room for 50 % compression or clustering
@@ -357,6 +358,7 @@ class NeighbourList:
             self.largest_displacement = wp.zeros(1, dtype=wp.float32, device=device)
             self._filter = make_filter_kernel(cfg)
         self.device = device
+        self._launches = LaunchReplays(device)  # the build's launches, replayed from records on the CPU
 
     def carried_arrays(self) -> dict:
         """What a Verlet list carries from one step to the next (name -> wp.array): the skin list, the reference
@@ -383,28 +385,24 @@ class NeighbourList:
         """Fills the list from ``fluid_grid`` (built on ``positions``, m) and the walls' grid.
         ``overflow`` is not reset here: it keeps the largest count that did not fit until ``overflow.zero_()``."""
         n = positions.shape[0]
-        # no launch here is recorded on a wp.Tape: the list is integer data the backward pass reads as the forward
-        # left it (one list per StepScratch)
-        wp.launch(gather_sorted_positions, dim=n, device=self.device, record_tape=False,
-                  inputs=[fluid_grid, positions, self.sorted_positions])
+        # no launch here is recorded on a wp.Tape (taped=False): the list is integer data the backward pass reads as
+        # the forward left it (one list per StepScratch)
+        launch = self._launches.launch
+        launch(gather_sorted_positions, n, [fluid_grid, positions, self.sorted_positions], taped=False)
         grids = [fluid_grid, self.sorted_positions, self._boundary_grid, self.sorted_boundary_positions,
                  *self.grid_dims]
         if self.skin <= 0.0:
-            wp.launch(self._kernel, dim=n, device=self.device, record_tape=False,
-                      inputs=[*grids, self.support_radius, self.entries, self.fluid_counts, self.wall_counts,
-                              self.overflow, self._always, 0.0, self._no_reference, self.builds])
+            launch(self._kernel, n, [*grids, self.support_radius, self.entries, self.fluid_counts, self.wall_counts,
+                                     self.overflow, self._always, 0.0, self._no_reference, self.builds], taped=False)
             return
         self.largest_displacement.zero_()
-        wp.launch(max_displacement, dim=n, device=self.device, record_tape=False,
-                  inputs=[positions, self.reference_positions, self.largest_displacement])
-        wp.launch(self._kernel, dim=n, device=self.device, record_tape=False,
-                  inputs=[*grids, self.support_radius + self.skin, self.skin_entries, self.skin_fluid_counts,
-                          self.skin_wall_counts, self.overflow, self.largest_displacement, 0.5 * self.skin,
-                          self.reference_positions, self.builds])
-        wp.launch(self._filter, dim=n, device=self.device, record_tape=False,
-                  inputs=[fluid_grid, positions, self.boundary_positions, self.support_radius, self.skin_entries,
-                          self.skin_fluid_counts, self.skin_wall_counts, self.entries, self.fluid_counts,
-                          self.wall_counts, self.overflow])
+        launch(max_displacement, n, [positions, self.reference_positions, self.largest_displacement], taped=False)
+        launch(self._kernel, n, [*grids, self.support_radius + self.skin, self.skin_entries, self.skin_fluid_counts,
+                                 self.skin_wall_counts, self.overflow, self.largest_displacement, 0.5 * self.skin,
+                                 self.reference_positions, self.builds], taped=False)
+        launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self.support_radius,
+                                 self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
+                                 self.fluid_counts, self.wall_counts, self.overflow], taped=False)
 
 
 class EntryFunctions:

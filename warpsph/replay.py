@@ -6,8 +6,8 @@ is launched again without that work.
 dimension and arguments, and replays it: arrays are keyed by identity (a record holds their pointers; the entry keeps
 the arrays alive, so no id is reused while it lives), numbers and vectors by value (a record holds the values packed
 at recording). A replay therefore runs exactly the launch ``wp.launch`` would. On CUDA, under a ``wp.Tape`` (a replay
-is not taped) and during a graph capture it is plain ``wp.launch``: CUDA substeps run as captured graphs
-(``Simulation.frame_graphs``), where launch overhead is paid once per capture.
+is not taped; launches kept off tapes replay there too) it is plain ``wp.launch``: CUDA substeps run as captured
+graphs (``Simulation.frame_graphs``), where launch overhead is paid once per capture.
 """
 
 from __future__ import annotations
@@ -58,16 +58,21 @@ class LaunchReplays:
         self.replaying = self.device.is_cpu and REPLAY_ON_CPU
         self._records = {}  # key -> (record, the inputs, kept alive so that no id in the key is reused)
 
-    def launch(self, kernel, dim: int, inputs: list) -> None:
-        """``wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)``, replayed from a record on the CPU."""
-        self.command(kernel, dim, inputs)()
+    def launch(self, kernel, dim: int, inputs: list, taped: bool = True) -> None:
+        """``wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_tape=taped)``, replayed from a
+        record on the CPU."""
+        self.command(kernel, dim, inputs, taped)()
 
-    def command(self, kernel, dim: int, inputs: list):
+    def command(self, kernel, dim: int, inputs: list, taped: bool = True):
         """The launch of ``kernel`` over ``dim`` threads with ``inputs`` as a callable of no arguments, for a loop
-        that runs it many times: on the CPU the record's replay, else ``wp.launch``."""
-        if not self.replaying or recording_tape() is not None:
-            return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device)
-        key = (kernel, dim, *map(_argument_key, inputs))
+        that runs it many times: on the CPU the record's replay, else ``wp.launch``. ``taped``: whether a
+        ``wp.Tape`` recording now must record the launch (then it is a plain launch); False for launches kept off
+        tapes (``record_tape=False``), which replay under a tape too."""
+        if not self.replaying or (taped and recording_tape() is not None):
+            return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
+                                     record_tape=taped)
+        # plain arrays (most arguments) keyed inline: the key costs about 1 us per argument through the function
+        key = (kernel, dim, *[id(a) if type(a) is wp.array else _argument_key(a) for a in inputs])
         entry = self._records.get(key)
         if entry is None:
             if len(self._records) >= MAX_RECORDS:
