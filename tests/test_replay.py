@@ -35,10 +35,16 @@ def test_replayed_steps_match_plain_launches_bitwise(solver, dim, monkeypatch):
         sims.append(sim)
     plain, replayed = sims
     assert not plain.solver._launches._records
-    assert replayed.solver._launches._records
     assert replayed.substeps == plain.substeps
     np.testing.assert_array_equal(replayed.positions(), plain.positions())
     np.testing.assert_array_equal(replayed.velocities(), plain.velocities())
+    # every step replays the records the first steps made: none is made per step (an argument rebuilt at every
+    # call would make one each time and, past MAX_RECORDS, empty the cache over and over)
+    owners = [replayed.solver._launches, replayed.solver._walls._launches]
+    counts = [len(owner._records) for owner in owners]
+    assert 0 < counts[0] < replay.MAX_RECORDS and counts[1] > 0
+    replayed.advance_to(0.05)
+    assert [len(owner._records) for owner in owners] == counts
 
 
 def test_a_record_serves_only_the_arguments_it_was_made_with():

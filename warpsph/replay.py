@@ -18,9 +18,10 @@ import warp as wp
 
 from .tape import recording_tape
 
-#: records kept per LaunchReplays before it starts afresh (the two States a Simulation alternates give two sets of
-#: arguments per launch site; a caller that keeps passing new arrays would otherwise grow the cache without bound)
-MAX_RECORDS = 256
+#: records kept per LaunchReplays before it starts afresh. A Simulation's steps need few (measured on the dam
+#: breaks: WCSPH 9, DFSPH 24, the wall extrapolation and the neighbour list 3 each, for both States it alternates);
+#: the cap bounds what a caller that keeps passing new States costs: each record keeps its arrays alive
+MAX_RECORDS = 64
 
 #: whether LaunchReplays made from now on replay on the CPU (False: plain wp.launch everywhere, for A/B runs and the
 #: tests that compare the two)
