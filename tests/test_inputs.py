@@ -150,13 +150,18 @@ def test_build_non_positive_number(device, name):
     ("cfl", True), ("alpha", True), ("density_diffusion", True), ("neighbour_skin", True), ("alpha", "0.1"),
     ("c0", "5"), ("stiffness", "1e5"), ("max_dt", "0.01"), ("viscous_factor", "0.1"),
     ("gradient_correction", None), ("clamp_negative_pressure", "no"), ("divergence_solve", "False"),
-    ("warm_start", None), ("cfl", 1e-46), ("max_dt", 1e-46)])
+    ("warm_start", None), ("cfl", 1e-46), ("max_dt", 1e-46), ("gradient_cache", "yes")])
 def test_build_numerics_of_the_wrong_kind(name, value):
     """A bool is not a number, a string is not a number, None or a string is not a bool, and a factor that makes the
     float32 time step underflow is refused: each a ValueError naming the parameter (they were accepted silently,
     e.g. clamp_negative_pressure="no" switched clamping on, or failed later with a TypeError or a Warp error)."""
     with pytest.raises(ValueError, match=name):
         tank_scene().build(device="cpu", **{name: value})
+
+
+def test_gradient_cache_needs_the_neighbour_list():
+    with pytest.raises(ValueError, match="gradient_cache=True needs neighbour_list=True"):
+        tank_scene().build(device="cpu", solver="dfsph", gradient_cache=True, neighbour_list=False)
 
 
 def test_scene_numbers_are_not_bools():

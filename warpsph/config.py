@@ -76,6 +76,9 @@ class SolverConfig:
     #: wall pressures and velocities by the reproducible gather over the walls instead of the fluid's atomic scatter
     #: (Numerics.wall_sums; ``warpsph.terms.wall_extrapolation``)
     wall_gather: bool = False
+    #: [DFSPH, with the neighbour list] the density-factor pass stores each list entry's kernel gradient, which the
+    #: solvers' residual and correction passes read instead of recomputing it (Numerics.gradient_cache)
+    gradient_cache: bool = False
     #: factor on the seed kernel's viscosity Laplacian (1 / ``kernels.lattice_laplacian_moment`` with
     #: ``gradient_correction``, else 1): the resting lattice then gives the continuous second moment, as the gradient
     #: correction does for gradients (2D, h = 2 dx: 1 / 0.85)
@@ -207,6 +210,13 @@ class Numerics:
             where walls far outnumber the fluid, reproducible on the CPU only, whose threads run in order). None
             (default): ``"gather"`` on CUDA, so that runs and resumed runs repeat bitwise there, ``"scatter"`` on the
             CPU (``Scene.build`` resolves it). Both sum the same pairs; results agree to float32 rounding.
+        gradient_cache: [DFSPH] with ``neighbour_list``, the density-factor pass stores the kernel gradient
+            grad W_ij of every list entry (a wp.array2d(vec3) shaped like the list: 12 neighbour_capacity bytes
+            more per fluid particle) and every Jacobi iteration's residual and correction passes read it instead
+            of recomputing it from the positions. The same values, so the same results (bitwise on the CPU). None
+            (default): on for DFSPH on the CPU (``Scene.build`` resolves it; measured there: DFSPH substep 0.69x at
+            3200 particles, 2D), off on CUDA until measured there (docs/speed_log.md, "DFSPH: cached kernel
+            gradients"). True without the neighbour list is refused.
     """
 
     solver: str = "wcsph"
@@ -243,6 +253,7 @@ class Numerics:
     wall_artificial_viscosity: bool | str = True
     wall_impact_pressure: bool | None = None
     wall_sums: str | None = None
+    gradient_cache: bool | None = None
 
     def validated(self, dim: int) -> "Numerics":
         check_choice("solver", self.solver, SOLVERS)
@@ -293,6 +304,9 @@ class Numerics:
                              f"got density={resolved['density']!r}")
         if isinstance(self.reorder_every, bool) or not isinstance(self.reorder_every, int) or self.reorder_every < 0:
             raise ValueError(f"reorder_every must be an integer >= 0 (substeps; 0 = off); got {self.reorder_every!r}")
+        if self.gradient_cache is not None and not isinstance(self.gradient_cache, bool):
+            raise ValueError(f"gradient_cache must be True, False or None (by device); got "
+                             f"{self.gradient_cache!r}")
         if self.neighbour_list is not None and not isinstance(self.neighbour_list, bool):
             raise ValueError(f"neighbour_list must be True, False or None (by device); got {self.neighbour_list!r}")
         if self.neighbour_capacity is not None:

@@ -250,6 +250,12 @@ class Scene:
             raise ValueError(f"neighbour_list=False: solver='dfsph' with periodic axes "
                              f"{[AXIS_NAMES[a] for a in self.periodic]} needs the neighbour list (its grid-query loops "
                              f"have no periodic images); leave neighbour_list unset or True")
+        if num.gradient_cache is None:  # measured to pay on the CPU; CUDA keeps the measured form until its A/B
+            num = dataclasses.replace(num, gradient_cache=(num.solver == "dfsph" and num.neighbour_list
+                                                           and wp_device.is_cpu))
+        elif num.gradient_cache and not num.neighbour_list:
+            raise ValueError("gradient_cache=True needs neighbour_list=True (the gradients are stored per list "
+                             "entry); leave gradient_cache unset or False")
         if num.wall_sums is None:  # by device: reproducible on CUDA, the cheaper scatter on the (in-order) CPU
             num = dataclasses.replace(num, wall_sums="scatter" if wp_device.is_cpu else "gather")
         if not self.fluid_blocks:
@@ -363,6 +369,7 @@ class Scene:
             neighbour_list=num.neighbour_list,
             wall_artificial_viscosity=(num.wall_artificial_viscosity if num.alpha > 0.0 else False),
             wall_impact_pressure=num.wall_impact_pressure, wall_gather=num.wall_sums == "gather",
+            gradient_cache=num.gradient_cache and num.solver == "dfsph",
             laplacian_scale=laplacian_scale)
         coefficients = Coefficients(
             stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),

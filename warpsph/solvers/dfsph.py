@@ -134,6 +134,7 @@ def make_density_factor_kernel(cfg: SolverConfig):
         entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
+        gradients: wp.array2d(dtype=wp.vec3),  # out, grad W_ij per list entry, 1/m^(dim+1), (K, N), or empty
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -151,7 +152,10 @@ def make_density_factor_kernel(cfg: SolverConfig):
                 r = wp.length(x_ij)
                 m_j = masses[j]
                 rho += m_j * wp.static(kf.w)(r, h)
-                g = (m_j * grad_scale) * wp.static(kf.grad_w)(x_ij, r, h)
+                grad_ij = wp.static(kf.grad_w)(x_ij, r, h)
+                if wp.static(cfg.gradient_cache):
+                    gradients[n, i] = grad_ij
+                g = (m_j * grad_scale) * grad_ij
                 grad_fluid += g
                 square_sum += wp.dot(g, g)
             count += fluid_counts[i]
@@ -164,7 +168,10 @@ def make_density_factor_kernel(cfg: SolverConfig):
                     r = wp.length(x_ik)
                     psi = rest_density * boundary_volumes[k]
                     rho += psi * wp.static(kf.w)(r, h)
-                    grad_wall += (psi * grad_scale) * wp.static(kf.grad_w)(x_ik, r, h)
+                    grad_ik = wp.static(kf.grad_w)(x_ik, r, h)
+                    if wp.static(cfg.gradient_cache):
+                        gradients[last - n, i] = grad_ik
+                    grad_wall += (psi * grad_scale) * grad_ik
                 count += wall_counts[i]
         else:
             for j in wp.hash_grid_query(fluid_grid, x_i, h):
@@ -262,6 +269,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
+        gradients: wp.array2d(dtype=wp.vec3),  # grad W_ij per list entry (gradient_cache), 1/m^(dim+1), or empty
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -273,15 +281,25 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
             for n in range(fluid_counts[i]):
                 e_j = entries[n, i]
                 j = wp.static(ef.index)(e_j)
-                x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
-                rate += masses[j] * wp.dot(v_i - velocities[j], grad_scale * wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h))
+                grad_ij = wp.vec3(0.0)
+                if wp.static(cfg.gradient_cache):
+                    grad_ij = gradients[n, i]
+                else:
+                    x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
+                    grad_ij = wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h)
+                rate += masses[j] * wp.dot(v_i - velocities[j], grad_scale * grad_ij)
             if wp.static(cfg.has_boundary):
                 last = entries.shape[0] - 1
                 for n in range(wall_counts[i]):
                     e_k = entries[last - n, i]
                     k = wp.static(ef.index)(e_k)
-                    x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-                    wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h))
+                    grad_ik = wp.vec3(0.0)
+                    if wp.static(cfg.gradient_cache):
+                        grad_ik = gradients[last - n, i]
+                    else:
+                        x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
+                        grad_ik = wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
+                    wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * grad_ik)
                     if wp.static(split_wall_rate):
                         wall_rate += wall_term
                     else:
@@ -356,6 +374,7 @@ def make_correction_kernel(cfg: SolverConfig):
         entries: wp.array2d(dtype=wp.int32),  # the step's neighbour list (warpsph.neighbour_list), or empty
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
+        gradients: wp.array2d(dtype=wp.vec3),  # grad W_ij per list entry (gradient_cache), 1/m^(dim+1), or empty
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
@@ -368,16 +387,26 @@ def make_correction_kernel(cfg: SolverConfig):
                 j = wp.static(ef.index)(e_j)
                 k_sum = k_i + stiffness[j]
                 if k_sum != 0.0:
-                    x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
-                    dv -= (masses[j] * k_sum * grad_scale) * wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h)
+                    grad_ij = wp.vec3(0.0)
+                    if wp.static(cfg.gradient_cache):
+                        grad_ij = gradients[n, i]
+                    else:
+                        x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
+                        grad_ij = wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h)
+                    dv -= (masses[j] * k_sum * grad_scale) * grad_ij
             if wp.static(cfg.has_boundary):
                 if k_i != 0.0:
                     last = entries.shape[0] - 1
                     for n in range(wall_counts[i]):
                         e_k = entries[last - n, i]
                         k = wp.static(ef.index)(e_k)
-                        x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-                        dv -= (wall_factor * rest_density * boundary_volumes[k] * k_i * grad_scale) * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
+                        grad_ik = wp.vec3(0.0)
+                        if wp.static(cfg.gradient_cache):
+                            grad_ik = gradients[last - n, i]
+                        else:
+                            x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
+                            grad_ik = wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
+                        dv -= (wall_factor * rest_density * boundary_volumes[k] * k_i * grad_scale) * grad_ik
         else:
             for j in wp.hash_grid_query(fluid_grid, x_i, h):
                 if j != i:
@@ -771,6 +800,9 @@ class DFSPHSolver:
         self._list_args = ((self.neighbours.entries, self.neighbours.fluid_counts, self.neighbours.wall_counts)
                            if self.neighbours is not None else
                            (wp.zeros((0, 0), dtype=wp.int32, device=device), zeros(0, wp.int32), zeros(0, wp.int32)))
+        # grad W_ij per list entry (Numerics.gradient_cache), written by the density-factor pass, read by the solves
+        self.gradients = wp.zeros(self.neighbours.entries.shape if cfg.gradient_cache else (0, 0), dtype=wp.vec3,
+                                  device=device)
 
     # ---- carried state -------------------------------------------------------------------------------------------
     def carried_arrays(self) -> dict:
@@ -830,7 +862,7 @@ class DFSPHSolver:
         self._launches.launch(self._density_factor_kernel, state.particle_count,
                               [self.grid.id, state.positions, state.masses, bgrid, bpos, bvol, m.support_radius,
                                m.gradient_scale, m.rest_density, self.wall_factor, state.densities, self.factors,
-                               self.neighbour_counts, *self._list_args])
+                               self.neighbour_counts, *self._list_args, self.gradients])
 
     def _solve(self, state: State, velocities: wp.array, divergence: bool, dt_array: wp.array,
                step_dt: wp.array | None = None) -> None:
@@ -858,10 +890,10 @@ class DFSPHSolver:
         source_inputs = [self.grid.id, state.positions, velocities, state.masses, state.densities, self.factors,
                          self.neighbour_counts, self.min_neighbours, bgrid, bpos, bvol, m.support_radius,
                          m.gradient_scale, m.rest_density, dt_source, self._active, self.stiffness, self._residual_sum,
-                         tolerance, self._residual_cap, *self._list_args]
+                         tolerance, self._residual_cap, *self._list_args, self.gradients]
         correction_inputs = [self.grid.id, state.positions, state.masses, self.stiffness, bgrid, bpos, bvol,
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
-                             *self._list_args]
+                             *self._list_args, self.gradients]
         condition_inputs = [[self._residual_sum, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
                              self._active, iterations, error, self._keep_going, last, total, most]
                             for increment in (0, 1)]
