@@ -227,6 +227,26 @@ def residual_threshold(tolerance: float, dt_reference: float, per_time: int) -> 
 
 
 @functools.cache
+def entry_gradient_function(cfg: SolverConfig):
+    """``entry_gradient(gradients, slot, i, e, x_i, neighbour_positions, h) -> vec3``: grad W (1/m^(dim+1)) of the
+    pair of particle i (at x_i, m) and list entry ``e`` in row ``slot``, whose neighbour sits in
+    ``neighbour_positions`` (m; the fluid's or the walls'): read from ``gradients`` (K, N) where the density-factor
+    pass stored it (``cfg.gradient_cache``), else computed from the positions as that pass does."""
+    kf = kernel_functions(cfg.kernel, cfg.dim)
+    ef = entry_functions(cfg)
+
+    @wp.func(module="unique")
+    def entry_gradient(gradients: wp.array2d(dtype=wp.vec3), slot: int, i: int, e: int, x_i: wp.vec3,
+                       neighbour_positions: wp.array(dtype=wp.vec3), h: float) -> wp.vec3:
+        if wp.static(cfg.gradient_cache):
+            return gradients[slot, i]
+        x = wp.static(ef.query)(e, x_i) - neighbour_positions[wp.static(ef.index)(e)]
+        return wp.static(kf.grad_w)(x, wp.length(x), h)
+
+    return entry_gradient
+
+
+@functools.cache
 def make_source_kernel(cfg: SolverConfig, divergence: bool):
     """The residual pass of one iteration: D rho_i/Dt = sum_j m_j v_ij . grad W_ij + sum_b Psi_b v_i . grad W_ib
     (Eq. 5) and the velocity-level stiffness k_i = dt kappa_i / rho_i, with
@@ -243,6 +263,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     # the walls' part of the rate is summed apart only where the impact option reads it (without the option the
     # single running sum is kept, so its rounding is unchanged)
     split_wall_rate = cfg.wall_impact_pressure and not divergence
+    eg = entry_gradient_function(cfg)  # grad W of a list entry: stored (gradient_cache) or computed
 
     @wp.kernel(module="unique")
     def source_pass(
@@ -281,24 +302,14 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
             for n in range(fluid_counts[i]):
                 e_j = entries[n, i]
                 j = wp.static(ef.index)(e_j)
-                grad_ij = wp.vec3(0.0)
-                if wp.static(cfg.gradient_cache):
-                    grad_ij = gradients[n, i]
-                else:
-                    x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
-                    grad_ij = wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h)
+                grad_ij = wp.static(eg)(gradients, n, i, e_j, x_i, positions, h)
                 rate += masses[j] * wp.dot(v_i - velocities[j], grad_scale * grad_ij)
             if wp.static(cfg.has_boundary):
                 last = entries.shape[0] - 1
                 for n in range(wall_counts[i]):
                     e_k = entries[last - n, i]
                     k = wp.static(ef.index)(e_k)
-                    grad_ik = wp.vec3(0.0)
-                    if wp.static(cfg.gradient_cache):
-                        grad_ik = gradients[last - n, i]
-                    else:
-                        x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-                        grad_ik = wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
+                    grad_ik = wp.static(eg)(gradients, last - n, i, e_k, x_i, boundary_positions, h)
                     wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * grad_ik)
                     if wp.static(split_wall_rate):
                         wall_rate += wall_term
@@ -355,6 +366,7 @@ def make_correction_kernel(cfg: SolverConfig):
     this step accumulates in ``totals`` (for the pressure output and the next step's warm start)."""
     kf = kernel_functions(cfg.kernel, cfg.dim)
     ef = entry_functions(cfg)  # list entries: neighbour index and periodic image (identity without periodic axes)
+    eg = entry_gradient_function(cfg)  # grad W of a list entry: stored (gradient_cache) or computed
 
     @wp.kernel(module="unique")
     def correction_pass(
@@ -387,12 +399,7 @@ def make_correction_kernel(cfg: SolverConfig):
                 j = wp.static(ef.index)(e_j)
                 k_sum = k_i + stiffness[j]
                 if k_sum != 0.0:
-                    grad_ij = wp.vec3(0.0)
-                    if wp.static(cfg.gradient_cache):
-                        grad_ij = gradients[n, i]
-                    else:
-                        x_ij = wp.static(ef.query)(e_j, x_i) - positions[j]
-                        grad_ij = wp.static(kf.grad_w)(x_ij, wp.length(x_ij), h)
+                    grad_ij = wp.static(eg)(gradients, n, i, e_j, x_i, positions, h)
                     dv -= (masses[j] * k_sum * grad_scale) * grad_ij
             if wp.static(cfg.has_boundary):
                 if k_i != 0.0:
@@ -400,12 +407,7 @@ def make_correction_kernel(cfg: SolverConfig):
                     for n in range(wall_counts[i]):
                         e_k = entries[last - n, i]
                         k = wp.static(ef.index)(e_k)
-                        grad_ik = wp.vec3(0.0)
-                        if wp.static(cfg.gradient_cache):
-                            grad_ik = gradients[last - n, i]
-                        else:
-                            x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-                            grad_ik = wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
+                        grad_ik = wp.static(eg)(gradients, last - n, i, e_k, x_i, boundary_positions, h)
                         dv -= (wall_factor * rest_density * boundary_volumes[k] * k_i * grad_scale) * grad_ik
         else:
             for j in wp.hash_grid_query(fluid_grid, x_i, h):
