@@ -81,7 +81,3 @@ class LaunchReplays:
             record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
             entry = self._records[key] = (record.launch, list(inputs))
         return entry[0]
-
-    def clear(self) -> None:
-        """Drops every record (and the references they keep)."""
-        self._records.clear()

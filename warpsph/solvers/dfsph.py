@@ -78,11 +78,11 @@ from ..kernels import kernel_functions
 from ..model import Model
 from ..neighbour_list import NeighbourList, default_capacity, entry_functions
 from ..periodic import periodic_mask, wrap_into_box
+from ..replay import LaunchReplays
 from ..state import State
+from ..tape import recording_tape
 from ..terms.viscosity import make_pair_viscosity
 from ..terms.wall_extrapolation import WallExtrapolation, wall_velocity_mirrored
-from ..replay import LaunchReplays
-from ..tape import recording_tape
 from ..timestep import Clock, make_displacement_time_step_kernel
 from .step_checks import check_dt, check_states, checked_external_accelerations
 from .wcsph import clamp_into_domain, domain_box, no_velocity_into_wall
@@ -208,6 +208,8 @@ def make_density_factor_kernel(cfg: SolverConfig):
 
 #: steps of the fixed-point residual per threshold eta (the mean error is resolved to eta / 2^20)
 RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
+
+
 def residual_cap(particle_count: int) -> float:
     """The largest e_i / eta one particle adds to the fixed-point residual: 2^42 / N, so that N particles at the
     cap sum to 2^62 steps, inside int64. Only a diverged particle reaches it (N = 1e8: 4.4e4 eta, 22 rho0 of
@@ -912,10 +914,9 @@ class DFSPHSolver:
 
         if n.warm_start:  # the warm-start pass resets the counters (the marking pass adds to the residual sum)
             source()  # k_i > 0 marks the compressed particles the warm start acts on
-            self._launches.launch(warm_start_stiffness, N,
-                                  [self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous,
-                                   self._active, self.neighbour_counts, self.min_neighbours, self._residual_sum,
-                                   iterations])
+            launches.launch(warm_start_stiffness, N,
+                            [self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active,
+                             self.neighbour_counts, self.min_neighbours, self._residual_sum, iterations])
             correct()
         else:
             iterations.zero_()
