@@ -200,6 +200,9 @@ def load(path, device=None):
         # files written before Numerics.wall_sums existed summed the walls by the scatter on every device
         meta["numerics"].setdefault("wall_sums", "scatter")
         numerics.setdefault("wall_sums", "scatter")
+        # and before Numerics.gradient_cache existed (session 11) DFSPH recomputed its gradients: the same values
+        meta["numerics"].setdefault("gradient_cache", False)
+        numerics.setdefault("gradient_cache", False)
         solver = numerics.pop("solver")
         sim = scene.build(device=device, solver=solver, **numerics)
     except (KeyError, TypeError, ValueError) as e:
