@@ -4,8 +4,9 @@ is launched again without that work.
 
 ``LaunchReplays.launch(kernel, dim, inputs)`` stands in for ``wp.launch``. On the CPU it keeps one record per kernel,
 dimension and arguments, and replays it: arrays are keyed by identity (a record holds their pointers; the entry keeps
-the arrays alive, so no id is reused while it lives), numbers and vectors by value (a record holds the values packed
-at recording). A replay therefore runs exactly the launch ``wp.launch`` would. On CUDA, under a ``wp.Tape`` (a replay
+the arrays alive, so no id is reused while it lives), numbers, vectors and matrices by value (a record holds the
+values packed at recording); a launch with any other kind of argument (a ``wp.struct``) is not replayed. A replay
+therefore runs exactly the launch ``wp.launch`` would. On CUDA, under a ``wp.Tape`` (a replay
 is not taped; launches kept off tapes replay there too) it is plain ``wp.launch``: CUDA substeps run as captured
 graphs (``Simulation.frame_graphs``), where launch overhead is paid once per capture.
 """
@@ -30,9 +31,14 @@ REPLAY_ON_CPU = True
 _VALUE_TYPES = (int, float, bool)
 
 
+class _NotReplayable(Exception):
+    """An argument a record could not be matched to safely (a Warp struct, or another kind this module does not
+    know): such a launch is a plain ``wp.launch``."""
+
+
 def _argument_key(value):
-    """What identifies ``value`` in a record: arrays (and anything else) by identity, numbers, Warp scalars and Warp
-    vectors by value."""
+    """What identifies ``value`` in a record: arrays by identity, numbers, Warp scalars, vectors and matrices by
+    value. Anything else (a ``wp.struct`` instance, which can change in place) raises ``_NotReplayable``."""
     kind = type(value)
     if kind in _VALUE_TYPES:
         return value
@@ -40,9 +46,11 @@ def _argument_key(value):
         return id(value)
     if wp.types.type_is_vector(kind):
         return (kind, tuple(value))
+    if wp.types.type_is_matrix(kind):
+        return (kind, tuple(tuple(row) for row in value))
     if wp.types.type_is_scalar(kind):
         return (kind, value.value)
-    return id(value)
+    raise _NotReplayable(kind)
 
 
 class LaunchReplays:
@@ -73,7 +81,11 @@ class LaunchReplays:
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
                                      record_tape=taped)
         # plain arrays (most arguments) keyed inline: the key costs about 1 us per argument through the function
-        key = (kernel, dim, *[id(a) if type(a) is wp.array else _argument_key(a) for a in inputs])
+        try:
+            key = (kernel, dim, *[id(a) if type(a) is wp.array else _argument_key(a) for a in inputs])
+        except _NotReplayable:
+            return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
+                                     record_tape=taped)
         entry = self._records.get(key)
         if entry is None:
             if len(self._records) >= MAX_RECORDS:
