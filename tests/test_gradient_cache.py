@@ -2,7 +2,6 @@
 entry and the Jacobi passes read it. They are the same values the passes computed before, so a run with the cache
 ends where one without it does (bitwise on the CPU), with walls, a Verlet skin and periodic images."""
 
-import json
 import pathlib
 
 import numpy as np
@@ -61,20 +60,14 @@ def test_the_cache_is_on_by_default_for_dfsph_on_the_cpu_only(device):
     assert not dam_break(2).build(device=device).model.config.gradient_cache  # WCSPH has no such passes
 
 
-def test_a_checkpoint_from_before_the_cache_resumes_without_it(tmp_path):
+def test_a_checkpoint_from_before_the_cache_resumes_without_it(tmp_path, checkpoint_without_field):
     """A file without ``gradient_cache`` in its numerics (written before it existed) resumes with the cache off, the
     form it ran with, and repeats a file with the cache off bitwise (CPU); a new file keeps the resolved value."""
     sim = dam_break(2).build(device="cpu", solver="dfsph")
     sim.advance_to(0.02)
     path = sim.save(tmp_path / "run.npz")
     assert ws.Simulation.load(path, device="cpu").model.numerics.gradient_cache is True
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    meta = json.loads(str(arrays["meta"]))
-    del meta["numerics"]["gradient_cache"]
-    arrays["meta"] = np.array(json.dumps(meta))
-    np.savez(tmp_path / "old.npz", **arrays)
-    old = ws.Simulation.load(tmp_path / "old.npz", device="cpu")
+    old = ws.Simulation.load(checkpoint_without_field(path, "gradient_cache", tmp_path / "old.npz"), device="cpu")
     assert old.model.numerics.gradient_cache is False and old.solver.gradients.shape == (0, 0)
     new = ws.Simulation.load(path, device="cpu")
     old.advance_to(0.04)

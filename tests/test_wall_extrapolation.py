@@ -3,7 +3,6 @@ gives the scatter's wall pressures and no-slip velocities, and runs repeat bitwi
 what the gather and the fixed-point DFSPH residual are for)."""
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -134,19 +133,13 @@ def test_wall_sums_default_by_device_and_bad_value():
         scene.build(device="cpu", wall_sums="atomic")
 
 
-def test_checkpoint_from_before_wall_sums_resumes_with_the_scatter(tmp_path):
+def test_checkpoint_from_before_wall_sums_resumes_with_the_scatter(tmp_path, checkpoint_without_field):
     """A file whose numerics lack wall_sums (written before it existed) resumes with the scatter it was run with."""
     scene, _ = dam_break(2)
     sim = scene.build(device="cpu", wall_sums="scatter")
     sim.advance_to(0.02)
     path = sim.save(tmp_path / "new.npz")
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
-    meta = json.loads(str(arrays["meta"]))
-    del meta["numerics"]["wall_sums"]
-    arrays["meta"] = np.array(json.dumps(meta))
-    np.savez(tmp_path / "old.npz", **arrays)
-    resumed = ws.Simulation.load(tmp_path / "old.npz", device="cpu")
+    resumed = ws.Simulation.load(checkpoint_without_field(path, "wall_sums", tmp_path / "old.npz"), device="cpu")
     assert resumed.model.numerics.wall_sums == "scatter" and not resumed.model.config.wall_gather
     sim.advance_to(0.04)
     resumed.advance_to(0.04)
