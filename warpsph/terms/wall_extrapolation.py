@@ -299,7 +299,7 @@ class WallExtrapolation:
                 listed = self._no_listed
             elif listed.shape[0] > 0:
                 listed.zero_()
-                self._launches.launch(self._mark_kernel, n, [entries, wall_counts, listed])
+                self._launches.launch(self._mark_kernel, n, [entries, wall_counts, listed], taped=False)
             self._launches.launch(self._gather_kernel, self.boundary_count,
                                   [fluid_grid, positions, densities, pressures, velocities, boundary_positions, h,
                                    gravity, boundary_pressures, boundary_velocities, listed])
