@@ -337,7 +337,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         if wp.static(split_wall_rate):
             rate += wall_rate
         rho_i = densities[i]
-        rho_start = wp.max(rho_i, rest_density)  # EXPERIMENT
+        rho_start = rho_i  # the density the predicted compression starts from
         if wp.static(split_wall_rate):
             if wall_rate > 0.0:  # approaching the walls
                 rho_start = wp.max(rho_i, rest_density)
@@ -431,49 +431,6 @@ def make_correction_kernel(cfg: SolverConfig):
         totals[i] = totals[i] + k_i
 
     return correction_pass
-
-
-@functools.cache
-def make_wall_hydrostatic_kernel(cfg: SolverConfig):
-    """EXPERIMENT: Adami 2012 Eq. 27 hydrostatic part of the mirrored wall pressure."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
-    ef = entry_functions(cfg)
-
-    @wp.kernel(module="unique")
-    def wall_hydrostatic(
-        fluid_grid: wp.uint64,
-        positions: wp.array(dtype=wp.vec3),
-        densities: wp.array(dtype=wp.float32),
-        pressures: wp.array(dtype=wp.float32),
-        boundary_positions: wp.array(dtype=wp.vec3),
-        boundary_volumes: wp.array(dtype=wp.float32),
-        h: float, grad_scale: float, rest_density: float,
-        gravity: wp.array(dtype=wp.vec3),
-        dt: wp.array(dtype=wp.float32),
-        velocities: wp.array(dtype=wp.vec3),
-        entries: wp.array2d(dtype=wp.int32),
-        fluid_counts: wp.array(dtype=wp.int32),
-        wall_counts: wp.array(dtype=wp.int32),
-        clamp: int,
-    ):
-        tid = wp.tid()
-        i = wp.hash_grid_point_id(fluid_grid, tid)
-        x_i = positions[i]
-        rho_g = densities[i] * gravity[0]
-        floor = -wp.max(pressures[i], 0.0)
-        sum_b = wp.vec3(0.0)
-        last = entries.shape[0] - 1
-        for n in range(wall_counts[i]):
-            e_k = entries[last - n, i]
-            k = wp.static(ef.index)(e_k)
-            x_ik = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-            q = wp.dot(rho_g, -x_ik)
-            if clamp != 0:
-                q = wp.max(q, floor)
-            sum_b += (rest_density * boundary_volumes[k] * q * grad_scale) * wp.static(kf.grad_w)(x_ik, wp.length(x_ik), h)
-        velocities[i] = velocities[i] - (dt[0] / (densities[i] * densities[i])) * sum_b
-
-    return wall_hydrostatic
 
 
 @wp.kernel
@@ -1049,12 +1006,6 @@ class DFSPHSolver:
         # horizon the short step removes the fraction dt / horizon and the following steps the rest (departures 4
         # and 9, docs/dfsph.md)
         solve_dt = self._solve_dt if clock is not None else dt_array
-        import os
-        if os.environ.get("EXP_WALL") and self.model.boundary_count > 0:
-            wp.launch(make_wall_hydrostatic_kernel(self.model.config), dim=N, device=m.device,
-                      inputs=[self.grid.id, state_in.positions, state_in.densities, state_in.pressures,
-                              m.boundary_positions, m.boundary_volumes, m.support_radius, m.gradient_scale,
-                              m.rest_density, c.gravity, dt_array, velocities, *self._list_args, int(os.environ["EXP_WALL"])])
         self._solve(state_in, velocities, False, solve_dt, dt_array)
         # 9: drift
         lower, upper = domain_box(m)
