@@ -1,3 +1,14 @@
+"""DFSPH's resting tank read at the end and over 60 more substeps (docs/dfsph.md, "Hydrostatic pressure", session
+12): settles the validation tank (warpsph/validation/hydrostatic.py) at levels given, then prints the layer-pressure
+L2 (middle 80 % of the column, as the case defines it) at the end of the settling run, the mean, min and max of the
+per-substep figure over 60 further substeps, the figure of the 60-substep time average, the largest speed (m/s),
+the solver's iteration statistics and the time-averaged layer ratios p_l / (rho0 g (H - y_l)).
+
+    PYTHONPATH=$PWD python tools/diag/dfsph_tank_boundary_rows.py '{"density_tolerance": 1e-4}' 0 1   # levels
+    DIMS=2 ...                                          # only 2D (default 2,3)
+
+Commit b821a26 holds the experiment it measured (two boundary-row conditions, reverted in cd6e243); CPU only.
+"""
 import sys, numpy as np, warp as wp
 wp.config.quiet = True
 from warpsph.validation.hydrostatic import simulate_tank, layer_profile, relative_l2, RHO0, G, DEPTH, DIVISIONS, MIDDLE
