@@ -156,6 +156,10 @@ def test_hydrostatic_level0(dim):
     assert abs(d["probe_floor_rel_error"]) < 0.01  # the probe on the floor against rho0 g H, the same 1 % target
     assert d["probe_line_l2"] < 0.01  # the probe profile on the centre line, the same target
     assert d["clamped"] == 0
+    # the pressure holds still: over 60 more substeps every per-substep figure and the time average meet the target
+    # (measured on CPU: 0.13-0.14 % in 2D, 0.19 % in 3D)
+    assert d["average_substeps"] == hydrostatic.AVERAGE_SUBSTEPS and d["average_duration_s"] > 0.0
+    assert d["l2_per_substep_max"] < 0.01 and d["l2_time_average"] < 0.01, (d["l2_per_substep_max"], d["l2_time_average"])
     # (3D at H/8 needs the default density diffusion, delta = 0.1: without it a layer-alternating (2 dx) pressure
     # mode leaves L2 = 1.86 %; docs/defaults.md)
     assert pressure.passed, (pressure.value, pressure.tolerance)
@@ -202,7 +206,8 @@ def test_hydrostatic_level0_dfsph(dim):
     assert d["mean_compression"] <= 1.1 * 5e-4, d["mean_compression"]
     assert d["max_speed_m_s"] < 0.1 * np.sqrt(G * hydrostatic.DEPTH) and d["clamped"] == 0
     if not pressure.passed:
-        pytest.xfail(f"DFSPH layer pressures at level 0: L2 {pressure.value:.4f} > 0.01 (2 dx layer mode)")
+        pytest.xfail(f"DFSPH layer pressures at level 0: L2 {pressure.value:.4f} > 0.01 (2 dx layer mode; time "
+                     f"average over {d['average_substeps']} substeps {d['l2_time_average']:.4f})")
 
 
 def test_poiseuille_level0_dfsph():

@@ -15,6 +15,11 @@ and left to settle for T_SETTLE = 3 sqrt(H/g) (about 20 acoustic periods 2H/c0).
   sqrt(2 g H) gives about 0.5 % at the floor); target 1 %.
   With DFSPH (summation density, deficient within h of the free surface) this figure is the surface deficit
   (about 20 %); what its solver bounds, the compression max(rho_i - rho0, 0) / rho0 (mean and max), is in details.
+* time average (details): the run goes on for AVERAGE_SUBSTEPS more CFL substeps after the reading; each
+  particle's pressure is averaged over them and grouped into the reading's layers (the fluid is at rest: rows do
+  not change), giving ``l2_time_average``, and the same L2 per substep gives ``l2_per_substep_mean`` and
+  ``_max``. DFSPH's per-step pressure carries solver noise of about the density tolerance times (h/dt)^2 (3 % of
+  rho0 g H at H/10 in 2D), which the reading keeps and the average removes (docs/dfsph.md); WCSPH's does not move.
 * details also give the probe (sim.probe_pressure) at the floor under the tank's centre against rho0 g H, and
   the relative L2 of the probe on the tank's vertical centre line at the layer heights (same middle layers): the
   probe's kernel average over h = 2 dx filters out a layer-to-layer alternating (2 dx) pressure mode that the
@@ -39,6 +44,7 @@ T_SETTLE = 3.0 * np.sqrt(DEPTH / G)  # s
 MIDDLE = (0.1, 0.9)  # fraction of H compared
 TOLERANCE_L2 = 0.01
 TOLERANCE_DENSITY = 0.01
+AVERAGE_SUBSTEPS = 60  # substeps after the reading whose pressures are averaged (details)
 
 
 def layer_profile(positions: np.ndarray, pressures: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +60,28 @@ def layer_profile(positions: np.ndarray, pressures: np.ndarray, spacing: float) 
 
 def relative_l2(p: np.ndarray, p_exact: np.ndarray) -> float:
     return float(np.sqrt(np.sum((p - p_exact) ** 2) / np.sum(p_exact ** 2)))
+
+
+def averaged_layer_errors(sim, positions: np.ndarray, spacing: float, middle: np.ndarray,
+                          p_exact: np.ndarray, substeps: int = AVERAGE_SUBSTEPS) -> dict:
+    """Runs ``substeps`` more CFL substeps and returns the relative L2 (over the ``middle`` layers, against
+    ``p_exact``, Pa, one per layer) of the time-averaged layer pressures and the mean and largest per-substep L2.
+    Layers are the rows floor(y / spacing) of ``positions`` (m, (N, dim), id order: the reading's)."""
+    rows = np.floor(positions[:, 1] / spacing).astype(int)
+    layer = np.searchsorted(np.unique(rows), rows)
+    counts = np.bincount(layer).astype(np.float64)
+    total = np.zeros(len(rows))
+    per_substep = []
+    start = sim.time
+    for _ in range(substeps):
+        sim.substep()
+        p = sim.pressures().astype(np.float64)
+        total += p
+        per_substep.append(relative_l2((np.bincount(layer, weights=p) / counts)[middle], p_exact[middle]))
+    average = np.bincount(layer, weights=total / substeps) / counts
+    return {"average_substeps": substeps, "average_duration_s": sim.time - start,
+            "l2_time_average": relative_l2(average[middle], p_exact[middle]),
+            "l2_per_substep_mean": float(np.mean(per_substep)), "l2_per_substep_max": float(np.max(per_substep))}
 
 
 def simulate_tank(dim: int, spacing: float, device=None, **numerics):
@@ -109,6 +137,7 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
                "mean_compression": float(compression.mean()), "max_compression": float(compression.max()),
                "max_speed_m_s": float(np.linalg.norm(sim.velocities(), axis=1).max()),
                "solver_iterations": sim.solver_iterations()}
+    details.update(averaged_layer_errors(sim, pos, spacing, middle, p_exact))  # after every reading of the state
 
     def draw(fig):
         ax1, ax2 = fig.subplots(1, 2)
