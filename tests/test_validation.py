@@ -131,14 +131,27 @@ def test_dam_break_2d_level0():
 
 
 def test_dam_break_3d_level0_front():
+    """The 3D case is a slice a/2 deep, periodic across (measured on CPU at a/8: front 4.0 %, height 7.2 %; with
+    the former side walls a/2 apart the height missed at 20.2 %, see test_dam_break_3d_side_walls_are_an_option)."""
     res = by_case(dam_break.run(level=0, device="cpu", dims=(3,)))
-    r = res["dam_break_3d_front"]
-    assert r.passed, (r.value, r.tolerance, r.details)
-    height = res["dam_break_3d_height"]
-    if not height.passed:  # known and reported: docs/defaults.md
-        pytest.xfail(f"3D residual height lags the experiment: error {height.value:.3f} against {height.tolerance:.3f} "
-                     "(wall friction of the artificial viscosity against the wall particles, alpha = 0.1 at h = 2 dx, "
-                     "side walls a/2 apart; wall_artificial_viscosity=False gives 5 % but clamps coarse impacts)")
+    for name in ("dam_break_3d_front", "dam_break_3d_height"):
+        r = res[name]
+        assert r.details["across"] == "periodic" and r.details["clamped"] == 0, r.details
+        assert r.passed, (name, r.value, r.tolerance)
+
+
+def test_dam_break_3d_side_walls_are_an_option():
+    """``side_walls=True`` builds the channel of sessions 1-11 (walls at z = 0 and z = depth, no periodic axis); the
+    default slice has no wall particle on those faces."""
+    dx = dam_break.A / 8
+    args = (3, dam_break.A, dx, dam_break.TANK_LENGTH * dam_break.A)
+    periodic, walled = dam_break.collapse_scene(*args), dam_break.collapse_scene(*args, side_walls=True)
+    assert periodic.periodic == (2,) and walled.periodic == ()
+    depth = 0.5 * dam_break.A
+    def side_wall_particles(scene):
+        z = scene.build(device="cpu").model.boundary_positions.numpy()[:, 2]
+        return int(np.sum((z < 0.0) | (z > depth)))
+    assert side_wall_particles(periodic) == 0 and side_wall_particles(walled) > 0
 
 
 def test_koshizuka_2d_level0():
@@ -180,13 +193,12 @@ def test_dam_break_2d_level0_dfsph():
 
 
 def test_dam_break_3d_level0_front_dfsph():
+    """As test_dam_break_3d_level0_front with DFSPH (measured on CPU: front 4.0 %, height 9.0 %)."""
     res = by_case(dam_break.run(level=0, device="cpu", dims=(3,), numerics=DFSPH))
-    r = res["dam_break_3d_front[dfsph]"]
-    assert r.passed and r.details["clamped"] == 0, (r.value, r.tolerance)
-    height = res["dam_break_3d_height[dfsph]"]
-    if not height.passed:  # as WCSPH's (test_dam_break_3d_level0_front): 17.9 % at a/8 on CPU
-        pytest.xfail(f"3D residual height lags the experiment with DFSPH too: error {height.value:.3f} against "
-                     f"{height.tolerance:.3f} (artificial viscosity alpha = 0.1 against the side walls a/2 apart)")
+    for name in ("dam_break_3d_front[dfsph]", "dam_break_3d_height[dfsph]"):
+        r = res[name]
+        assert r.details["across"] == "periodic" and r.details["clamped"] == 0, r.details
+        assert r.passed, (name, r.value, r.tolerance)
 
 
 def test_koshizuka_2d_level0_dfsph():

@@ -8,7 +8,7 @@ from warpsph.validation import dam_break as db
 num = parse_assignments(sys.argv[1:], "NAME=VALUE")
 a = db.A; dx = a / 8
 L = db.TANK_LENGTH * a; Ht = 1.5 * db.HEIGHT_RATIO * a; D = 0.5 * a
-scene = db.collapse_scene(3, a, dx, L, depth=D)
+scene = db.collapse_scene(3, a, dx, L, depth=D, side_walls=True)  # the channel its docs measured
 sim = scene.build(device="cpu", **num)
 last = 0
 Ts = np.sqrt(2 * db.G / a)

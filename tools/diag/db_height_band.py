@@ -33,7 +33,7 @@ def main():
     wp.config.quiet = True
     H = db.HEIGHT_RATIO * a
     depth = 0.5 * a  # the validation's 3D channel depth
-    scene = db.collapse_scene(dim, a, dx, db.TANK_LENGTH * a, depth=depth)
+    scene = db.collapse_scene(dim, a, dx, db.TANK_LENGTH * a, depth=depth, side_walls=True)  # as its docs measured
     sim = scene.build(device="cpu", **numerics)
     rows = {k: [] for k in ("max-band1", "max-band1-inner", "max-band2", "median-over-z-band1")}
     for t in times:

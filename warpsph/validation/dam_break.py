@@ -1,7 +1,11 @@
 """Dam break against Martin & Moyce (1952), n^2 = 2: surge front Z(T) and residual height H(tau), 2D and 3D.
 
 Set-up: a water column a = 0.05715 m wide and 2a high at the back wall (x = 0) of a tank 6a long and 3a high
-(3D: a/2 deep, walls on both sides: a channel), released at t = 0 (no gate). Definitions (data/README.md):
+(3D: a slice a/2 deep, periodic across: the planar flow of the experiment), released at t = 0 (no gate).
+Until session 12 the 3D case was a channel a/2 deep with walls on both sides (``side_walls=True`` still builds it):
+at these spacings (4 to 12 particles across) the walls' friction, the artificial viscosity acting against the wall
+particles, held the column at the back wall up and the residual height missed by 2x (a/8: 20.2 % against 7.2 %
+periodic, front 3.7 % against 4.0 %; README). Definitions (data/README.md):
 
 * front: x_front = the 99.5th percentile of the fluid particles' x, plus dx/2 (a particle's centre is half a
   spacing inside the fluid it stands for; Z = 1 at t = 0). The percentile excludes the few splashed particles that
@@ -57,6 +61,7 @@ class CollapseRun:
             reads of the samples)
         solver_iterations: the simulation's pressure-solver statistics at the end (``Simulation.solver_iterations``;
             empty for WCSPH)
+        across: 3D only, what bounds the slice along z: "periodic" or "side walls" ("" in 2D)
     """
 
     dim: int
@@ -73,6 +78,7 @@ class CollapseRun:
     iterations: dict = field(default_factory=dict)
     cpu_time: float = float("nan")
     solver_iterations: dict | None = None
+    across: str = ""
 
 
 def iterations_per_substep(sim) -> dict:
@@ -97,9 +103,11 @@ def back_wall_height(positions: np.ndarray, spacing: float, wall_x: float = 0.0)
 
 
 def collapse_scene(dim: int, a: float, spacing: float, tank_length: float, height_ratio: float = HEIGHT_RATIO,
-                   depth: float | None = None):
+                   depth: float | None = None, side_walls: bool = False):
     """The ``warpsph.Scene`` of the collapse: a column a wide and height_ratio * a high (m) at the back wall (x = 0)
-    of a tank ``tank_length`` long and 1.5 column heights high; 3D: ``depth`` deep (m, default a/2)."""
+    of a tank ``tank_length`` long and 1.5 column heights high; 3D: ``depth`` deep (m, default a/2), periodic
+    along z, or with walls on both sides (``side_walls``). A periodic depth must be at least 2 h (Scene.build
+    checks it)."""
     import warpsph as ws
 
     height = height_ratio * a
@@ -109,21 +117,24 @@ def collapse_scene(dim: int, a: float, spacing: float, tank_length: float, heigh
         scene.add_fluid_block(lower=(0.0, 0.0), upper=(a, height))
     else:
         depth = 0.5 * a if depth is None else depth
-        scene = ws.Scene(dim=3, spacing=spacing, gravity=(0.0, -G, 0.0))
+        scene = ws.Scene(dim=3, spacing=spacing, gravity=(0.0, -G, 0.0), periodic=() if side_walls else ("z",))
         scene.add_tank(lower=(0.0, 0.0, 0.0), upper=(tank_length, 1.5 * height, depth))
         scene.add_fluid_block(lower=(0.0, 0.0, 0.0), upper=(a, height, depth))
     return scene
 
 
 def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sample_times, device=None,
-                      height_ratio: float = HEIGHT_RATIO, depth: float | None = None, **numerics) -> CollapseRun:
+                      height_ratio: float = HEIGHT_RATIO, depth: float | None = None, side_walls: bool = False,
+                      **numerics) -> CollapseRun:
     """Releases a column a wide and height_ratio * a high (m) at the back wall of a tank ``tank_length`` (m) long
     and samples the front and the back-wall height at ``sample_times`` (s, ascending). ``depth``: 3D tank depth in
-    m (default a/2); ``numerics``: Scene.build keywords (default: the library's defaults)."""
+    m (default a/2), periodic unless ``side_walls``; ``numerics``: Scene.build keywords (default: the library's
+    defaults)."""
     import warp as wp
 
     wp.config.quiet = True
-    sim = collapse_scene(dim, a, spacing, tank_length, height_ratio, depth).build(device=device, **numerics)
+    scene = collapse_scene(dim, a, spacing, tank_length, height_ratio, depth, side_walls)
+    sim = scene.build(device=device, **numerics)
     clock = Stopwatch()
     t, front, eta = [], [], []
     for ts in sample_times:
@@ -137,7 +148,8 @@ def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sa
     return CollapseRun(dim=dim, a=a, spacing=spacing, particles=sim.fluid_count, wall_time=wall,
                        device=str(sim.model.device), substeps=sim.substeps, clamped=sim.clamped_count,
                        t=np.array(t), front=np.array(front), height=np.array(eta), cpu_time=cpu,
-                       solver_iterations=sim.solver_iterations(), iterations=iterations_per_substep(sim))
+                       solver_iterations=sim.solver_iterations(), iterations=iterations_per_substep(sim),
+                       across="" if dim == 2 else ("side walls" if side_walls else "periodic"))
 
 
 def sample_times(a: float, t_exp: np.ndarray, t_end: float, dt: float) -> np.ndarray:
@@ -173,7 +185,7 @@ _experiments = measured_points
 
 def run_dim(dim: int, level: int, device=None, **kwargs) -> CollapseRun:
     """The collapse at ``level`` (spacing a / DIVISIONS[dim][level]), sampled densely in time; ``kwargs`` go to
-    ``simulate_collapse`` (depth, numerics)."""
+    ``simulate_collapse`` (depth, side_walls, numerics)."""
     front, height = _experiments()
     t_front = front[:, 0] / np.sqrt(2.0 * G / A)  # s
     t_height = height[:, 0] / np.sqrt(G / A)  # s
@@ -190,7 +202,8 @@ def results_for(run: CollapseRun, case: str, finest: CollapseRun | None = None) 
     Z = run.front / run.a
     H = run.height / (HEIGHT_RATIO * run.a)
     common = dict(spacing=run.spacing, particles=run.particles, wall_time=run.wall_time, device=run.device)
-    info = {"a_over_dx": round(run.a / run.spacing, 3), "substeps": run.substeps, "clamped": run.clamped,
+    info = {"a_over_dx": round(run.a / run.spacing, 3), **({"across": run.across} if run.across else {}),
+            "substeps": run.substeps, "clamped": run.clamped,
             "mean_dt_s": float(run.t[-1] / max(run.substeps, 1)), "iterations_per_substep": run.iterations}
     dz = compare_series(T, Z, front[:, 0], front[:, 1], max_shift=MAX_SHIFT, step=0.01)
     dh = compare_series(tau, H, height[:, 0], height[:, 1], max_shift=MAX_SHIFT, step=0.01)
