@@ -85,6 +85,10 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
             pts[f"dfsph/{n} ff={f} cfl=1.0"] = (d, n, {"force_factor": f, "cfl": 1.0})
     pts.update({f"dfsph/{n} ff=0.32 cfl=1.0": (d, n, {"force_factor": 0.32, "cfl": 1.0}) for n in (10, 15, 30)})
     pts.update({f"dfsph/20 alpha={a}": (d, 20, {"alpha": a}) for a in (0.02, 0.05)})
+    # session 12: alpha 0.05 at the coarse spacings, where the two windows of session 11 lay (docs/pareto.md)
+    for n in (10, 12, 15):
+        pts[f"dfsph/{n} alpha=0.05"] = (d, n, {"alpha": 0.05})
+        pts[f"dfsph/{n} ff=0.32 cfl=1.0 alpha=0.05"] = (d, n, {"force_factor": 0.32, "cfl": 1.0, "alpha": 0.05})
     return pts
 
 
