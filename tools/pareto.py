@@ -27,8 +27,9 @@ constants (stiffness 20, base density 1, particle mass 0.01 h^3, dynamic viscosi
 is reflected with a damping of 0.95 at the box faces; warpsph uses wall particles with extrapolated pressure), and
 its initial jitter of the particle lattice (a perfect lattice at h = dx has no neighbour inside the support, so
 nothing breaks the column's symmetry). "warp_example h=2dx" is the same choices at the default support, which shows
-the kernel/force choices alone. ``--dim 3`` runs a coarse 3D mini-sweep instead (a/8, a/12; channel a/2
-deep; both solvers at their defaults and at their fast settings).
+the kernel/force choices alone. ``--dim 3`` runs a coarse 3D mini-sweep instead (a/8, a/12; the validation
+case's slice a/2 deep, periodic across since session 12, a channel with side walls before; both solvers at their
+defaults and at their fast settings).
 
     python tools/pareto.py --list
     python tools/pareto.py --quick            # a handful of points (a few CPU minutes)
