@@ -19,7 +19,8 @@ and left to settle for T_SETTLE = 3 sqrt(H/g) (about 20 acoustic periods 2H/c0).
   particle's pressure is averaged over them and grouped into the reading's layers (the fluid is at rest: rows do
   not change), giving ``l2_time_average``, and the same L2 per substep gives ``l2_per_substep_mean`` and
   ``_max``. DFSPH's per-step pressure carries solver noise of about the density tolerance times (h/dt)^2 (3 % of
-  rho0 g H at H/10 in 2D), which the reading keeps and the average removes (docs/dfsph.md); WCSPH's does not move.
+  rho0 g H at H/10 in 2D), which the reading keeps and the average removes; its layer-alternating mode stays in
+  both (docs/dfsph.md). WCSPH's pressure does not move.
 * details also give the probe (sim.probe_pressure) at the floor under the tank's centre against rho0 g H, and
   the relative L2 of the probe on the tank's vertical centre line at the layer heights (same middle layers): the
   probe's kernel average over h = 2 dx filters out a layer-to-layer alternating (2 dx) pressure mode that the
@@ -66,19 +67,16 @@ def averaged_layer_errors(sim, positions: np.ndarray, spacing: float, middle: np
                           p_exact: np.ndarray, substeps: int = AVERAGE_SUBSTEPS) -> dict:
     """Runs ``substeps`` more CFL substeps and returns the relative L2 (over the ``middle`` layers, against
     ``p_exact``, Pa, one per layer) of the time-averaged layer pressures and the mean and largest per-substep L2.
-    Layers are the rows floor(y / spacing) of ``positions`` (m, (N, dim), id order: the reading's)."""
-    rows = np.floor(positions[:, 1] / spacing).astype(int)
-    layer = np.searchsorted(np.unique(rows), rows)
-    counts = np.bincount(layer).astype(np.float64)
-    total = np.zeros(len(rows))
+    Layers are those of ``layer_profile`` on ``positions`` (m, (N, dim), id order: the reading's)."""
+    total = np.zeros(len(positions))
     per_substep = []
     start = sim.time
     for _ in range(substeps):
         sim.substep()
         p = sim.pressures().astype(np.float64)
         total += p
-        per_substep.append(relative_l2((np.bincount(layer, weights=p) / counts)[middle], p_exact[middle]))
-    average = np.bincount(layer, weights=total / substeps) / counts
+        per_substep.append(relative_l2(layer_profile(positions, p, spacing)[1][middle], p_exact[middle]))
+    average = layer_profile(positions, total / substeps, spacing)[1]
     return {"average_substeps": substeps, "average_duration_s": sim.time - start,
             "l2_time_average": relative_l2(average[middle], p_exact[middle]),
             "l2_per_substep_mean": float(np.mean(per_substep)), "l2_per_substep_max": float(np.max(per_substep))}
