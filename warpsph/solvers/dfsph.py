@@ -293,15 +293,11 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         fluid_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         wall_counts: wp.array(dtype=wp.int32),  # (N,) or empty
         gradients: wp.array2d(dtype=wp.vec3),  # grad W_ij per list entry (gradient_cache), 1/m^(dim+1), or empty
-        normals: wp.array(dtype=wp.vec3),
-        spacing: float,
-        pen_coeff: float,
     ):
         tid = wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
         x_i = positions[i]
         v_i = velocities[i]
-        pen = float(0.0)
         rate = float(0.0)  # D rho_i / Dt, kg/m^3/s
         wall_rate = float(0.0)  # the walls' part of D rho_i / Dt, kg/m^3/s
         if wp.static(cfg.neighbour_list):
@@ -317,11 +313,6 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     k = wp.static(ef.index)(e_k)
                     grad_ik = wp.static(eg)(gradients, last - n, i, e_k, x_i, boundary_positions, h)
                     wall_term = rest_density * boundary_volumes[k] * wp.dot(v_i, grad_scale * grad_ik)
-                    if pen_coeff > 0.0:
-                        x_b = wp.static(ef.query)(e_k, x_i) - boundary_positions[k]
-                        d_b = wp.dot(x_b, normals[k])
-                        if d_b > 0.0 and wp.length(x_b - d_b * normals[k]) < 0.5 * spacing:
-                            pen = wp.max(pen, spacing - d_b)
                     if wp.static(split_wall_rate):
                         wall_rate += wall_term
                     else:
@@ -350,9 +341,6 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         if wp.static(split_wall_rate):
             if wall_rate > 0.0:  # approaching the walls
                 rho_start = wp.max(rho_i, rest_density)
-        if pen_coeff > 0.0 and pen > 0.0:
-            dl = pen / spacing
-            rho_start = wp.max(rho_start, rest_density * (1.0 + pen_coeff * dl * dl))
         step = dt[0]
         error = float(0.0)
         k_i = float(0.0)
@@ -906,8 +894,7 @@ class DFSPHSolver:
         source_inputs = [self.grid.id, state.positions, velocities, state.masses, state.densities, self.factors,
                          self.neighbour_counts, self.min_neighbours, bgrid, bpos, bvol, m.support_radius,
                          m.gradient_scale, m.rest_density, dt_source, self._active, self.stiffness, self._residual_sum,
-                         tolerance, self._residual_cap, *self._list_args, self.gradients,
-                         m.boundary_normals, m.spacing, 0.0 if divergence else float(__import__("os").environ.get("EXP_PEN", "0"))]
+                         tolerance, self._residual_cap, *self._list_args, self.gradients]
         correction_inputs = [self.grid.id, state.positions, state.masses, self.stiffness, bgrid, bpos, bvol,
                              m.support_radius, m.gradient_scale, m.rest_density, self.wall_factor, velocities, totals,
                              *self._list_args, self.gradients]
