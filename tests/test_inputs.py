@@ -242,6 +242,18 @@ def test_advance_to_needs_a_finite_end_time():
             sim.advance_to(bad)
 
 
+def test_advance_to_goes_forward_only(device):
+    """An end time before the simulation's time is an error that changes nothing; the current time is a no-op."""
+    sim = tank_scene().build(device=device)
+    sim.advance(0.01)
+    t, n, x = sim.time, sim.substeps, sim.positions()
+    with pytest.raises(ValueError, match="end_time must not be before the simulation's time"):
+        sim.advance_to(0.5 * t)
+    sim.advance_to(t)
+    assert sim.time == t and sim.substeps == n
+    np.testing.assert_array_equal(sim.positions(), x)
+
+
 def test_fluid_blocks_may_touch_but_not_overlap():
     scene = ws.Scene(dim=2, spacing=0.01)
     scene.add_tank((0.0, 0.0), (0.3, 0.2))

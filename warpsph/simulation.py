@@ -202,10 +202,15 @@ class Simulation:
         self.advance_to(self.time + duration)
 
     def advance_to(self, end_time: float) -> None:
-        """Advances to the absolute time ``end_time`` (s), hit exactly. With ``retry_diverged_frames`` > 0 a
+        """Advances to the absolute time ``end_time`` (s), hit exactly; ``end_time`` equal to the current time is a
+        no-op and an earlier one a ValueError (time runs forward only). With ``retry_diverged_frames`` > 0 a
         divergence restores the state of the call's start and retries with halved time-step factors."""
         if not math.isfinite(end_time):
             raise ValueError(f"end_time must be a finite time in s; got {end_time!r}")
+        now = self.time
+        if end_time < now:
+            raise ValueError(f"end_time must not be before the simulation's time ({now!r} s); got {end_time!r} s "
+                             f"(advance_to goes forward only; an earlier state comes from Simulation.load)")
         if self.retry_diverged_frames == 0:
             self._advance_to(end_time)
             return
