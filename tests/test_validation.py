@@ -154,6 +154,17 @@ def test_dam_break_3d_side_walls_are_an_option():
     assert side_wall_particles(periodic) == 0 and side_wall_particles(walled) > 0
 
 
+def test_dam_break_3d_slice_is_deep_enough_for_larger_supports():
+    """The periodic slice is a/2 deep unless 2 h is longer (a periodic axis must hold 2 h): at a/8 with h = 3 dx it
+    is 6 dx deep, and the run goes."""
+    dx = dam_break.A / 8
+    assert dam_break.slice_depth(dam_break.A, dx) == 0.5 * dam_break.A
+    assert dam_break.slice_depth(dam_break.A, dx, 3.0) == pytest.approx(6 * dx)
+    run = dam_break.simulate_collapse(3, dam_break.A, dx, dam_break.TANK_LENGTH * dam_break.A, [0.002],
+                                      device="cpu", support_ratio=3.0)
+    assert run.across == "periodic" and run.depth == pytest.approx(6 * dx) and run.substeps > 0
+
+
 def test_koshizuka_2d_level0():
     r = by_case(koshizuka.run(level=0, device="cpu"))["koshizuka_2d_front"]
     assert r.spacing == pytest.approx(koshizuka.L / 10)

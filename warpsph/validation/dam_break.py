@@ -27,6 +27,7 @@ Levels: 2D a/10, a/20, a/40, a/80; 3D a/8, a/12, a/16, a/24 (level 3 is GPU-size
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -62,6 +63,7 @@ class CollapseRun:
         solver_iterations: the simulation's pressure-solver statistics at the end (``Simulation.solver_iterations``;
             empty for WCSPH)
         across: 3D only, what bounds the slice along z: "periodic" or "side walls" ("" in 2D)
+        depth: 3D only, the slice's or channel's depth along z in m (0 in 2D)
     """
 
     dim: int
@@ -79,6 +81,7 @@ class CollapseRun:
     cpu_time: float = float("nan")
     solver_iterations: dict | None = None
     across: str = ""
+    depth: float = 0.0
 
 
 def iterations_per_substep(sim) -> dict:
@@ -102,12 +105,22 @@ def back_wall_height(positions: np.ndarray, spacing: float, wall_x: float = 0.0)
     return float(positions[band, 1].max() + 0.5 * spacing) if np.any(band) else 0.0
 
 
+def slice_depth(a: float, spacing: float, support_ratio: float | None = None) -> float:
+    """The periodic slice's depth in m: a/2, or, where the support h = support_ratio * spacing (default the
+    library's) makes 2 h longer, the fewest whole spacings >= 2 h (a periodic axis must be at least 2 h long). The
+    flow is planar, so the depth only sets how many particles carry it."""
+    from ..config import DEFAULT_SUPPORT_RATIO
+
+    ratio = DEFAULT_SUPPORT_RATIO[3] if support_ratio is None else float(support_ratio)
+    return max(0.5 * a, math.ceil(2.0 * ratio - 1e-9) * spacing)
+
+
 def collapse_scene(dim: int, a: float, spacing: float, tank_length: float, height_ratio: float = HEIGHT_RATIO,
                    depth: float | None = None, side_walls: bool = False):
     """The ``warpsph.Scene`` of the collapse: a column a wide and height_ratio * a high (m) at the back wall (x = 0)
     of a tank ``tank_length`` long and 1.5 column heights high; 3D: ``depth`` deep (m, default a/2), periodic
     along z, or with walls on both sides (``side_walls``). A periodic depth must be at least 2 h (Scene.build
-    checks it)."""
+    checks it; ``simulate_collapse`` picks ``slice_depth``)."""
     import warpsph as ws
 
     height = height_ratio * a
@@ -133,6 +146,8 @@ def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sa
     import warp as wp
 
     wp.config.quiet = True
+    if dim == 3 and depth is None:
+        depth = 0.5 * a if side_walls else slice_depth(a, spacing, numerics.get("support_ratio"))
     scene = collapse_scene(dim, a, spacing, tank_length, height_ratio, depth, side_walls)
     sim = scene.build(device=device, **numerics)
     clock = Stopwatch()
@@ -149,7 +164,8 @@ def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sa
                        device=str(sim.model.device), substeps=sim.substeps, clamped=sim.clamped_count,
                        t=np.array(t), front=np.array(front), height=np.array(eta), cpu_time=cpu,
                        solver_iterations=sim.solver_iterations(), iterations=iterations_per_substep(sim),
-                       across="" if dim == 2 else ("side walls" if side_walls else "periodic"))
+                       across="" if dim == 2 else ("side walls" if side_walls else "periodic"),
+                       depth=0.0 if dim == 2 else float(depth))
 
 
 def sample_times(a: float, t_exp: np.ndarray, t_end: float, dt: float) -> np.ndarray:
@@ -202,7 +218,8 @@ def results_for(run: CollapseRun, case: str, finest: CollapseRun | None = None) 
     Z = run.front / run.a
     H = run.height / (HEIGHT_RATIO * run.a)
     common = dict(spacing=run.spacing, particles=run.particles, wall_time=run.wall_time, device=run.device)
-    info = {"a_over_dx": round(run.a / run.spacing, 3), **({"across": run.across} if run.across else {}),
+    info = {"a_over_dx": round(run.a / run.spacing, 3),
+            **({"across": run.across, "depth_m": run.depth} if run.across else {}),
             "substeps": run.substeps, "clamped": run.clamped,
             "mean_dt_s": float(run.t[-1] / max(run.substeps, 1)), "iterations_per_substep": run.iterations}
     dz = compare_series(T, Z, front[:, 0], front[:, 1], max_shift=MAX_SHIFT, step=0.01)
