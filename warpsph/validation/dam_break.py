@@ -1,7 +1,8 @@
 """Dam break against Martin & Moyce (1952), n^2 = 2: surge front Z(T) and residual height H(tau), 2D and 3D.
 
 Set-up: a water column a = 0.05715 m wide and 2a high at the back wall (x = 0) of a tank 6a long and 3a high
-(3D: a slice a/2 deep, periodic across: the planar flow of the experiment), released at t = 0 (no gate).
+(3D: a slice a/2 deep, periodic across: the planar flow of the experiment; deeper where 2 h is longer, see
+``slice_depth``), released at t = 0 (no gate).
 Until session 12 the 3D case was a channel a/2 deep with walls on both sides (``side_walls=True`` still builds it):
 at these spacings (4 to 12 particles across) the walls' friction, the artificial viscosity acting against the wall
 particles, held the column at the back wall up and the residual height missed by 2x (a/8: 20.2 % against 7.2 %
