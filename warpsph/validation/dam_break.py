@@ -117,11 +117,11 @@ def slice_depth(a: float, spacing: float, support_ratio: float | None = None) ->
 
 
 def collapse_scene(dim: int, a: float, spacing: float, tank_length: float, height_ratio: float = HEIGHT_RATIO,
-                   depth: float | None = None, side_walls: bool = False):
+                   depth: float | None = None, side_walls: bool = False, support_ratio: float | None = None):
     """The ``warpsph.Scene`` of the collapse: a column a wide and height_ratio * a high (m) at the back wall (x = 0)
-    of a tank ``tank_length`` long and 1.5 column heights high; 3D: ``depth`` deep (m, default a/2), periodic
-    along z, or with walls on both sides (``side_walls``). A periodic depth must be at least 2 h (Scene.build
-    checks it; ``simulate_collapse`` picks ``slice_depth``)."""
+    of a tank ``tank_length`` long and 1.5 column heights high; 3D: ``depth`` deep (m), periodic along z (default
+    ``slice_depth`` for the h/dx ``support_ratio`` the scene will be built with), or with walls on both sides
+    (``side_walls``; default a/2)."""
     import warpsph as ws
 
     height = height_ratio * a
@@ -130,7 +130,8 @@ def collapse_scene(dim: int, a: float, spacing: float, tank_length: float, heigh
         scene.add_tank(lower=(0.0, 0.0), upper=(tank_length, 1.5 * height))
         scene.add_fluid_block(lower=(0.0, 0.0), upper=(a, height))
     else:
-        depth = 0.5 * a if depth is None else depth
+        if depth is None:
+            depth = 0.5 * a if side_walls else slice_depth(a, spacing, support_ratio)
         scene = ws.Scene(dim=3, spacing=spacing, gravity=(0.0, -G, 0.0), periodic=() if side_walls else ("z",))
         scene.add_tank(lower=(0.0, 0.0, 0.0), upper=(tank_length, 1.5 * height, depth))
         scene.add_fluid_block(lower=(0.0, 0.0, 0.0), upper=(a, height, depth))
@@ -147,9 +148,7 @@ def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sa
     import warp as wp
 
     wp.config.quiet = True
-    if dim == 3 and depth is None:
-        depth = 0.5 * a if side_walls else slice_depth(a, spacing, numerics.get("support_ratio"))
-    scene = collapse_scene(dim, a, spacing, tank_length, height_ratio, depth, side_walls)
+    scene = collapse_scene(dim, a, spacing, tank_length, height_ratio, depth, side_walls, numerics.get("support_ratio"))
     sim = scene.build(device=device, **numerics)
     clock = Stopwatch()
     t, front, eta = [], [], []
@@ -166,7 +165,7 @@ def simulate_collapse(dim: int, a: float, spacing: float, tank_length: float, sa
                        t=np.array(t), front=np.array(front), height=np.array(eta), cpu_time=cpu,
                        solver_iterations=sim.solver_iterations(), iterations=iterations_per_substep(sim),
                        across="" if dim == 2 else ("side walls" if side_walls else "periodic"),
-                       depth=0.0 if dim == 2 else float(depth))
+                       depth=0.0 if dim == 2 else float(scene.tank.upper[2] - scene.tank.lower[2]))
 
 
 def sample_times(a: float, t_exp: np.ndarray, t_end: float, dt: float) -> np.ndarray:
