@@ -21,11 +21,17 @@ WALL_PRESSURES = ("mirrored", "akinci2012")
 
 #: per-solver defaults of the keywords whose default is None (resolved by ``Numerics.validated``)
 SOLVER_DEFAULTS = {
+    # WCSPH's walls since session 13: the wall term on the wall-normal velocity only, with the Riemann impact term
+    # (no numerical tangential friction; the fronts then lead the experiments by their gates' delay: README,
+    # docs/defaults.md follow-up 8)
     "wcsph": {"density": "continuity", "boundary_density": "mirrored", "cfl": 0.25, "force_factor": 0.25,
-              "wall_impact_pressure": False},
+              "wall_artificial_viscosity": "normal", "wall_impact_pressure": True},
     # DFSPH: summation density with Akinci 2012 walls (Bender & Koschier 2017, Sec. 3), CFL 0.4 (their Sec. 6)
     "dfsph": {"density": "summation", "boundary_density": "akinci2012", "cfl": 0.4,
               "force_factor": 0.08,  # DFSPH: measured in the resting tank (README; timestep.py)
+              # the full wall term: with "normal" DFSPH clamps splashes (3D dam break a/8: 5, Kleefsman dx = 0.055 m:
+              # 169; docs/defaults.md follow-ups 3, 7)
+              "wall_artificial_viscosity": True,
               "wall_impact_pressure": True},  # holds the 3D dropped column's splashes (docs/stability.md)
 }
 WALL_VELOCITIES = ("adami2012", "rest")
@@ -139,17 +145,19 @@ class Numerics:
             Eqs. 22-23, so the velocity extrapolates to zero on the wall surface, half a spacing outside the last
             fluid row) or ``"rest"`` (v_k = 0 at the wall particles: zero velocity half a spacing too far out, which
             lets a Poiseuille flow run 20 % fast at 10 particles across). The artificial viscosity sees walls at rest.
-        wall_artificial_viscosity: apply the Monaghan artificial viscosity between fluid and wall particles too
-            (True, default) or between fluid particles only (False: free-slip for the artificial viscosity; the
-            wall's pressure and the physical viscosity's no-slip velocity are unchanged). Against walls at rest the
-            term acts like a no-slip wall of viscosity ~ alpha c0 l / 8: False removes that friction (Martin & Moyce
-            residual height 3D a/8 20 % -> 5 %, 2D a/40 3 %), but violent impacts then push particles onto the
-            tank's surface (Kleefsman dx = 0.055 / 0.039 m: 351 / 2098 safety clamps, 0 with True); docs/defaults.md.
-            ``"normal"`` (WCSPH and DFSPH): the wall term sees only the component of v_i along the wall particle's unit
-            normal n_k (Model.boundary_normals), v_i -> (v_i . n_k) n_k: it still resists motion into the wall but
-            exerts no tangential friction.
-        wall_impact_pressure: stop fast thin splashes at walls without tangential friction (default None: False
-            for WCSPH, True for DFSPH).
+        wall_artificial_viscosity: how the Monaghan artificial viscosity acts between fluid and wall particles
+            (default None: ``"normal"`` for WCSPH, True for DFSPH). ``"normal"``: the wall term sees only the
+            component of v_i along the wall particle's unit normal n_k (Model.boundary_normals),
+            v_i -> (v_i . n_k) n_k: it resists motion into the wall but exerts no tangential friction. True: the
+            full term against walls at rest, which acts like a no-slip wall of viscosity ~ alpha c0 l / 8 (about
+            2,000 times water's at a/10): it holds the Martin & Moyce column at the back wall up (residual heights
+            7-9.5 % against 1.9-4.9 % with "normal") and slows the Kleefsman impact (27 % late against 19 %),
+            but it is DFSPH's default because with "normal" DFSPH's splashes reach the walls (safety clamps).
+            False: fluid pairs only (free-slip for the artificial viscosity; violent impacts then push particles
+            onto the tank's surface). The wall's pressure and the physical viscosity's no-slip velocity are the
+            same in all three. docs/defaults.md (follow-ups 3, 6-8).
+        wall_impact_pressure: stop fast thin splashes at walls without tangential friction (default None: True
+            for both solvers since session 13; WCSPH's was False with the full wall term).
             WCSPH: add to each fluid-wall pair's pressure the impact term of a linearised Riemann problem between
             the fluid particle and its free-slip mirror behind the wall (Zhang, Hu & Adams 2017, J. Comput. Phys.
             335, with their low-dissipation limiter): rho_i dU min(3 dU, c0), dU = 2 (the speed towards the wall
@@ -250,7 +258,7 @@ class Numerics:
     neighbour_list: bool | None = None
     neighbour_capacity: int | None = None
     neighbour_skin: float = 0.0
-    wall_artificial_viscosity: bool | str = True
+    wall_artificial_viscosity: bool | str | None = None
     wall_impact_pressure: bool | None = None
     wall_sums: str | None = None
     gradient_cache: bool | None = None
@@ -276,8 +284,9 @@ class Numerics:
         if self.wall_sums is not None and self.wall_sums not in WALL_SUMS:
             raise ValueError(f"wall_sums must be one of 'gather', 'scatter' or None (by device: gather on CUDA, "
                              f"scatter on the CPU); got {self.wall_sums!r}")
-        if not (isinstance(self.wall_artificial_viscosity, bool) or self.wall_artificial_viscosity == "normal"):
-            raise ValueError(f"wall_artificial_viscosity must be True, False or 'normal'; got "
+        if not (isinstance(resolved["wall_artificial_viscosity"], bool)
+                or resolved["wall_artificial_viscosity"] == "normal"):
+            raise ValueError(f"wall_artificial_viscosity must be True, False, 'normal' or None (by solver); got "
                              f"{self.wall_artificial_viscosity!r}")
         if not isinstance(resolved["wall_impact_pressure"], bool):
             raise ValueError(f"wall_impact_pressure must be True, False or None (by solver); got "

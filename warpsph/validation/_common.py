@@ -32,21 +32,37 @@ def mean_relative_error(simulated: np.ndarray, measured: np.ndarray) -> float:
     return float(np.mean(np.abs(simulated - measured) / np.abs(measured)))
 
 
+#: the largest gate delay read into a dam-break front (in T = t sqrt(2 g / a)): the experiments released their
+#: columns by removing a gate, which takes a moment, so the measured front can only lag an instantly released one.
+#: 0.25 T is 14 ms at Martin & Moyce's a = 0.05715 m (21 ms at Koshizuka & Oka's L = 0.146 m); every frictionless-
+#: wall run of sessions 6-13 found its best delay at 0.08-0.15 T, inside the bound (docs/defaults.md follow-up 6)
+MAX_GATE_DELAY = 0.25
+
+
+def gate_delay_error(times: np.ndarray, values: np.ndarray, t_exp: np.ndarray, v_exp: np.ndarray,
+                     step: float = 0.01) -> tuple[float, float]:
+    """(s, error): the delay s in [0, MAX_GATE_DELAY] (T units) minimising the mean relative error of the simulated
+    front delayed by s against the measured one, and that error (``best_time_shift`` restricted to delays the
+    experiment's gate can cause)."""
+    return best_time_shift(times, values, t_exp, v_exp, MAX_GATE_DELAY, step, min_shift=0.0)
+
+
 def best_time_shift(times: np.ndarray, values: np.ndarray, t_exp: np.ndarray, v_exp: np.ndarray,
-                    max_shift: float, step: float) -> tuple[float, float]:
-    """The delay s in [-max_shift, max_shift] (same unit as ``times``) minimising the mean relative error of the
+                    max_shift: float, step: float, min_shift: float | None = None) -> tuple[float, float]:
+    """The delay s in [min_shift, max_shift] (default min_shift = -max_shift; same unit as ``times``) minimising the mean relative error of the
     simulated series delayed by s, i.e. of values(t_exp - s) (linear interpolation of the sampled series;
     values(t) for t < times[0] is values[0], the state before the release) against v_exp; returns (s, error at s).
     s > 0: the experiment lags the simulation (e.g. a gate that takes a moment to clear). Only delays that read the
     run inside its sampled time are tried (s >= max(t_exp) - times[-1]): a run that ended would otherwise be read as
     frozen at its last sample; run the case max_shift past the last measured time to search the whole range.
     (nan, nan) if no delay in the range is allowed."""
+    lowest = -max_shift if min_shift is None else min_shift
     earliest = float(np.max(t_exp)) - float(times[-1])  # the most negative delay the run's samples cover
     tolerance = 1e-9 * max(1.0, abs(float(times[-1])))
     best = (math.nan, math.nan)  # no allowed delay (the run ends more than max_shift before the data): NaN
-    if earliest <= tolerance:
+    if earliest <= tolerance and lowest <= 0.0 <= max_shift:
         best = (0.0, mean_relative_error(np.interp(t_exp, times, values), v_exp))
-    for s in np.arange(-max_shift, max_shift + 0.5 * step, step):
+    for s in lowest + step * np.arange(int(round((max_shift - lowest) / step)) + 1):
         if s < earliest - tolerance:
             continue
         err = mean_relative_error(np.interp(t_exp - s, times, values), v_exp)

@@ -21,6 +21,11 @@ periodic, front 3.7 % against 4.0 %; README). Definitions (data/README.md):
   5.2 % for the height; at a/40 under 1.5 %). The best delay s of the simulation (the experiment's gate took a
   moment to clear) and the error with it are reported in ``details``: delays up to MAX_SHIFT (0.6 in T or tau)
   either way, the run going that far past the last measured point.
+* front with the gate's delay (``<case>_front_gate_delay``, since session 13): the experiment's gate took a moment
+  to clear (data/README.md), so the measured front can only lag an instantly released column: the simulated front
+  delayed by the s in [0, MAX_GATE_DELAY = 0.25] T that fits best (s reported), same tolerance. With frictionless
+  walls (WCSPH's default since session 13) the simulation runs at the experiment's speed and leads it by a nearly
+  constant 0.08-0.15 T (docs/defaults.md, follow-up 6), which this figure reads as the gate.
 * self-convergence (levels >= 1): the same error of each coarser level against the finest level run.
 
 Levels: 2D a/10, a/20, a/40, a/80; 3D a/8, a/12, a/16, a/24 (level 3 is GPU-sized).
@@ -33,8 +38,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._common import (Stopwatch, best_time_shift, check_level, check_numerics, figure_name, load_data,
-                      mean_relative_error, save_figure, tag_results)
+from ._common import (MAX_GATE_DELAY, Stopwatch, best_time_shift, check_level, check_numerics, figure_name,
+                      gate_delay_error, load_data, mean_relative_error, save_figure, tag_results)
 from .report import CaseResult
 
 A = 0.05715  # column width a in m (2.25 in, Martin & Moyce 1952)
@@ -187,6 +192,27 @@ def compare_series(run_t, run_v, t_exp, v_exp, max_shift: float, step: float) ->
             "best_delay": shift, "error_with_best_delay": err_shift}
 
 
+def gate_delay_result(case: str, T: np.ndarray, Z: np.ndarray, measured: np.ndarray, tolerance: float,
+                      common: dict, info: dict, what: str, length: str) -> CaseResult:
+    """The front read with the experiment's gate delay: the error of the simulated front Z(T - s) with the delay s
+    in [0, MAX_GATE_DELAY] that fits best (s reported), against the same tolerance as the no-shift front.
+
+    Args:
+        T, Z: (K,) float64 the run's dense samples, dimensionless (T = t sqrt(2 g / length), Z = x_front / length)
+        measured: (M, 2) float64 the measured T, Z
+        tolerance: the no-shift front's tolerance (dimensionless)
+    """
+    delay, error = gate_delay_error(T, Z, measured[:, 0], measured[:, 1])
+    return CaseResult(
+        case=f"{case}_gate_delay", metric="mean abs(Z_sim(T - s) - Z_exp) / Z_exp, best s in [0, 0.25]",
+        value=error, tolerance=tolerance, **common,
+        details={**info, "gate_delay_T": delay, "T": measured[:, 0].tolist()},
+        definition=f"{what} read with the experiment's gate delay: the instantly released column is compared "
+                   f"delayed by the s in [0, {MAX_GATE_DELAY}] T that fits best (gate_delay_T in details; the gate "
+                   f"can only delay the experiment). Same front and tolerance as the no-shift figure "
+                   f"(T = t sqrt(2g/{length}), Z = x_front / {length}).")
+
+
 def measured_points() -> tuple[np.ndarray, np.ndarray]:
     """Martin & Moyce's (1952) n^2 = 2 points compared here: the front (M, 2) float64 columns T, Z (all measured
     points, T <= 3.33) and the residual height (K, 2) float64 columns tau, H with tau <= TAU_MAX_HEIGHT."""
@@ -223,15 +249,18 @@ def results_for(run: CollapseRun, case: str, finest: CollapseRun | None = None) 
             "substeps": run.substeps, "clamped": run.clamped,
             "mean_dt_s": float(run.t[-1] / max(run.substeps, 1)), "iterations_per_substep": run.iterations}
     dz = compare_series(T, Z, front[:, 0], front[:, 1], max_shift=MAX_SHIFT, step=0.01)
+    front_tolerance = TOLERANCE + resolution_allowance(run.spacing, front[:, 1] * run.a)
     dh = compare_series(tau, H, height[:, 0], height[:, 1], max_shift=MAX_SHIFT, step=0.01)
     out = [
         CaseResult(case=f"{case}_front", metric="mean abs(Z_sim - Z_exp) / Z_exp", value=dz["error"],
-                   tolerance=TOLERANCE + resolution_allowance(run.spacing, front[:, 1] * run.a), **common,
+                   tolerance=front_tolerance, **common,
                    details={**info, "T": front[:, 0].tolist(), **dz},
                    definition="Martin & Moyce (1952) n^2 = 2 surge front Z = x_front / a against T = t sqrt(2g/a), "
                               "T <= 3.33, no time shift; x_front = 99.5th percentile of particle x (excludes "
                               "splash) + dx/2. Tolerance 5 % + mean (dx/2)/x_front. best_delay (in T) and "
                               "error_with_best_delay in details."),
+        gate_delay_result(f"{case}_front", T, Z, front, front_tolerance, common, info,
+                          "Martin & Moyce (1952) n^2 = 2 surge front", "a"),
         CaseResult(case=f"{case}_height", metric="mean abs(H_sim - H_exp) / H_exp", value=dh["error"],
                    tolerance=TOLERANCE + resolution_allowance(run.spacing, height[:, 1] * HEIGHT_RATIO * run.a),
                    **common, details={**info, "tau": height[:, 0].tolist(), **dh},

@@ -5,7 +5,8 @@ Set-up: a water column L = 0.146 m wide and 2L high at the back wall (x = 0) of 
 99.5th percentile of the fluid particles' x (excludes splash) + dx/2, Z = x_front / L against T = t sqrt(2 g / L).
 Error: mean_k |Z_sim - Z_exp| / Z_exp over the measured points with T > 0 (T = 0, Z = 1 holds by construction),
 no time shift; tolerance: the 5 % target + mean_k (dx/2) / x_k (see ``dam_break``). Best delay and its error in
-``details``; self-convergence against the finest level at levels >= 1. Levels: 2D L/10, L/20, L/40, L/80; 3D L/8, L/12, L/16, L/24 (level 3 is GPU-sized).
+``details``; the front read with the gate's delay (the best s in [0, 0.25] T, ``dam_break.gate_delay_result``) as
+``koshizuka_2d_front_gate_delay``; self-convergence against the finest level at levels >= 1. Levels: 2D L/10, L/20, L/40, L/80; 3D L/8, L/12, L/16, L/24 (level 3 is GPU-sized).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import numpy as np
 
 from ._common import (best_time_shift, check_level, check_numerics, figure_name, load_data, mean_relative_error,
                       save_figure, tag_results)
-from .dam_break import DIVISIONS, G, MAX_SHIFT, TOLERANCE, resolution_allowance, sample_times, simulate_collapse
+from .dam_break import (DIVISIONS, G, MAX_SHIFT, TOLERANCE, gate_delay_result, resolution_allowance, sample_times,
+                        simulate_collapse)
 from .report import CaseResult
 
 L = 0.146  # column width in m
@@ -53,17 +55,19 @@ def run(level: int = 0, device=None, out_dir=None, dims=(2,), numerics: dict | N
             Tl, Zl = series[lv]
             at = np.interp(exp[:, 0], Tl, Zl)
             shift, err_shift = best_time_shift(Tl, Zl, exp[:, 0], exp[:, 1], MAX_SHIFT, 0.01)
+            tolerance = TOLERANCE + resolution_allowance(r.spacing, exp[:, 1] * L)
+            info = {"L_over_dx": round(L / r.spacing, 3), "substeps": r.substeps, "clamped": r.clamped,
+                    "mean_dt_s": float(r.t[-1] / max(r.substeps, 1)), "iterations_per_substep": r.iterations}
             res.append(CaseResult(
                 case=f"koshizuka_{dim}d_front", metric="mean abs(Z_sim - Z_exp) / Z_exp",
-                value=mean_relative_error(at, exp[:, 1]),
-                tolerance=TOLERANCE + resolution_allowance(r.spacing, exp[:, 1] * L), **common(r),
-                details={"L_over_dx": round(L / r.spacing, 3), "substeps": r.substeps, "clamped": r.clamped,
-                         "mean_dt_s": float(r.t[-1] / max(r.substeps, 1)), "iterations_per_substep": r.iterations,
-                         "T": exp[:, 0].tolist(), "simulated": at.tolist(), "measured": exp[:, 1].tolist(),
+                value=mean_relative_error(at, exp[:, 1]), tolerance=tolerance, **common(r),
+                details={**info, "T": exp[:, 0].tolist(), "simulated": at.tolist(), "measured": exp[:, 1].tolist(),
                          "best_delay": shift, "error_with_best_delay": err_shift},
                 definition="Koshizuka & Oka (1996) surge front Z = x_front / L against T = t sqrt(2g/L), "
                            "0 < T <= 3.1, no time shift; x_front = 99.5th percentile of particle x (excludes splash) "
                            "+ dx/2. Tolerance 5 % + mean (dx/2)/x_front."))
+            res.append(gate_delay_result(f"koshizuka_{dim}d_front", Tl, Zl, exp, tolerance, common(r), info,
+                                         "Koshizuka & Oka (1996) surge front", "L"))
         for lv in range(level):
             Tc, Zc = series[lv]
             e = mean_relative_error(np.interp(exp[:, 0], Tc, Zc), np.interp(exp[:, 0], T, Z))
