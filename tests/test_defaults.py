@@ -38,7 +38,7 @@ def sliding_particle(device, **numerics):
 def test_wall_artificial_viscosity_off_removes_only_the_wall_term(device):
     """Alone next to a wall, a particle feels the artificial viscosity only through the wall particles: with the
     wall term off it must move exactly as with alpha = 0; with it on, the floor brakes its tangential speed."""
-    v_on, cfg_on = sliding_particle(device, alpha=0.1)
+    v_on, cfg_on = sliding_particle(device, alpha=0.1, wall_artificial_viscosity=True)
     v_off, cfg_off = sliding_particle(device, alpha=0.1, wall_artificial_viscosity=False)
     v_none, cfg_none = sliding_particle(device, alpha=0.0)
     assert cfg_on.wall_artificial_viscosity and cfg_on.artificial_viscosity
@@ -105,7 +105,12 @@ def test_wall_artificial_viscosity_normal_only_resists_motion_into_the_wall(devi
 
 
 def test_wall_artificial_viscosity_choices():
-    assert Numerics().validated(3).wall_artificial_viscosity is True  # default (docs/defaults.md)
+    """Defaults by solver (docs/defaults.md, follow-up 8): WCSPH's walls have no numerical tangential friction, with
+    the impact term; DFSPH keeps the full wall term (with "normal" its splashes reach the walls)."""
+    wcsph, dfsph = Numerics().validated(3), Numerics(solver="dfsph").validated(3)
+    assert wcsph.wall_artificial_viscosity == "normal" and wcsph.wall_impact_pressure is True
+    assert dfsph.wall_artificial_viscosity is True and dfsph.wall_impact_pressure is True
+    assert Numerics(wall_artificial_viscosity=True).validated(3).wall_artificial_viscosity is True
     for solver in ("wcsph", "dfsph"):
         assert Numerics(solver=solver, wall_artificial_viscosity="normal").validated(3).wall_artificial_viscosity \
             == "normal"
@@ -130,17 +135,18 @@ def test_wall_impact_pressure_acts_on_approach_only(device):
     downward speed falls more than without the term), and is exactly zero for a particle sliding along the floor."""
     common = dict(alpha=0.1, wall_artificial_viscosity="normal")
     slide_on = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=True, **common)
-    slide_off = approaching_particle(device, (1.0, 0.0), **common)
+    slide_off = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=False, **common)
     np.testing.assert_array_equal(slide_on, slide_off)
     fall_on = approaching_particle(device, (0.0, -3.0), wall_impact_pressure=True, **common)
-    fall_off = approaching_particle(device, (0.0, -3.0), **common)
+    fall_off = approaching_particle(device, (0.0, -3.0), wall_impact_pressure=False, **common)
     assert fall_off[1] < -1.0, fall_off  # without the term it is still moving down fast (measured -1.43 m/s)
     assert fall_on[1] > fall_off[1] + 0.5, (fall_on, fall_off)  # braked harder (measured -0.53 m/s)
     assert abs(fall_on[0]) < 1e-3  # symmetric: no sideways kick
 
 
 def test_wall_impact_pressure_is_checked():
-    assert Numerics().validated(2).wall_impact_pressure is False
+    assert Numerics().validated(2).wall_impact_pressure is True  # WCSPH's default since session 13
+    assert Numerics(wall_impact_pressure=False).validated(2).wall_impact_pressure is False
     with pytest.raises(ValueError, match="wall_impact_pressure"):
         Numerics(wall_impact_pressure=1).validated(2)
     assert Numerics(solver="dfsph").validated(2).wall_impact_pressure is True  # DFSPH's default (docs/stability.md)

@@ -485,20 +485,22 @@ def test_model_by_hand_needs_a_domain_for_its_clamp():
               speed_of_sound=m.speed_of_sound, particle_volume=m.particle_volume, gradient_scale=m.gradient_scale,
               numerics=m.numerics, config=m.config, coefficients=m.coefficients,
               boundary_positions=m.boundary_positions.numpy(), boundary_volumes=m.boundary_volumes.numpy(),
-              grid_dims=m.grid_dims, device=m.device)
+              boundary_normals=m.boundary_normals.numpy(), grid_dims=m.grid_dims, device=m.device)
     assert m.config.has_domain_clamp
     with pytest.raises(ValueError, match="domain and config.has_domain_clamp must agree"):
         ws.Model(domain=None, **kw)
     ws.Model(domain=((0.0, 0.0, 0.0), (0.12, 0.1, 0.0)), **kw)
 
 
-@pytest.mark.parametrize("numerics", [{"wall_artificial_viscosity": "normal"}, {"wall_impact_pressure": True}])
+@pytest.mark.parametrize("numerics", [{"wall_artificial_viscosity": "normal", "wall_impact_pressure": False},
+                                      {"wall_artificial_viscosity": True, "wall_impact_pressure": True}])
 def test_model_by_hand_needs_wall_normals_where_a_term_reads_them(numerics):
     """Without boundary_normals a hand-built Model got zero normals, which silently switched off the normal-only
-    wall viscosity and WCSPH's impact pressure; now it is refused, naming the parameter (without such a term the
-    normals are not needed)."""
+    wall viscosity and WCSPH's impact pressure (both WCSPH's defaults since session 13); now it is refused, naming
+    the parameter (without such a term the normals are not needed)."""
     for needs in (True, False):
-        sim = small_tank("cpu", **(numerics if needs else {}))
+        sim = small_tank("cpu", **(numerics if needs else {"wall_artificial_viscosity": True,
+                                                             "wall_impact_pressure": False}))
         m = sim.model
         kw = dict(dim=m.dim, spacing=m.spacing, support_radius=m.support_radius, rest_density=m.rest_density,
                   speed_of_sound=m.speed_of_sound, particle_volume=m.particle_volume,

@@ -82,15 +82,17 @@ def test_terms_that_are_on_are_compiled(dim, listed):
 
 
 def test_wall_impact_pressure_compiled_only_when_on():
-    """The Riemann impact term of the wall pairs (Numerics.wall_impact_pressure) reads the wall normals; the default
-    build (wall term True, impact term off) reads none, so its acceleration kernel has no such load."""
+    """The Riemann impact term of the wall pairs (Numerics.wall_impact_pressure, on by default) reads the wall
+    normals; a build with it off and the full wall term (the defaults before session 13) reads none, so its
+    acceleration kernel has no such load."""
     def reads_wall_normals(**numerics) -> bool:
         sim = dam_break(dim=2, spacing=0.02).build(device="cpu", **numerics)
         source = generated_cpu_source(sim.solver._acceleration_kernel)
         return re.search(r"wp::address\(var_boundary_normals\b", source) is not None
 
-    assert reads_wall_normals(wall_impact_pressure=True)
-    assert not reads_wall_normals()
+    assert reads_wall_normals()
+    assert reads_wall_normals(wall_impact_pressure=True, wall_artificial_viscosity=True)
+    assert not reads_wall_normals(wall_impact_pressure=False, wall_artificial_viscosity=True)
 
 
 def test_dfsph_wall_impact_pressure_compiled_only_when_on():

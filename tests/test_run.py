@@ -73,8 +73,9 @@ def test_stable_defaults_pass_the_guard(device):
 @pytest.mark.parametrize("density", ["continuity", "summation"])
 def test_safety_clamp_moves_and_counts_escaping_particle(device, density):
     """A particle thrown at the floor faster than the walls can stop it is put back on the tank's floor, its velocity
-    into the wall removed, and counted once."""
-    sim = small_dam_break(device, density=density)
+    into the wall removed, and counted once. (WCSPH's default wall impact term stops even this particle before the
+    floor, a 200 m/s approach: off here, so that the clamp is what is tested.)"""
+    sim = small_dam_break(device, density=density, wall_impact_pressure=False)
     vel = sim.state.velocities.numpy()
     pos = sim.state.positions.numpy()
     bottom = int(np.argmin(pos[:, 1] + pos[:, 0]))  # the particle in the corner at x = y = dx/2

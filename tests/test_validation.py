@@ -123,18 +123,37 @@ def test_probe_in_a_periodic_channel_sees_across_the_faces():
 
 # ---- the cases at level 0 ---------------------------------------------------------------------------------------
 def test_dam_break_2d_level0():
+    """Measured on CPU at a/10 with the default (frictionless) walls: front 3.8 % without a shift, 1.5 % with the
+    gate's delay of 0.08 T; height 4.9 %."""
     res = by_case(dam_break.run(level=0, device="cpu", dims=(2,)))
-    for name in ("dam_break_2d_front", "dam_break_2d_height"):
+    for name in ("dam_break_2d_front", "dam_break_2d_front_gate_delay", "dam_break_2d_height"):
         r = res[name]
         assert r.spacing == pytest.approx(dam_break.A / 10) and r.details["clamped"] == 0
         assert r.passed, (name, r.value, r.tolerance, r.details)
+    gated, plain = res["dam_break_2d_front_gate_delay"], res["dam_break_2d_front"]
+    assert gated.tolerance == plain.tolerance and gated.value <= plain.value
+    # the frictionless wall runs ahead of the gated experiment: the best delay is positive, inside the bound
+    assert 0.0 < gated.details["gate_delay_T"] <= dam_break.MAX_GATE_DELAY, gated.details
+
+
+def test_gate_delay_recovers_a_known_delay():
+    """gate_delay_error on a made-up front Z(T) = 1 + T^2 / 2 read against the same curve delayed by 0.12 T finds
+    the delay (to the 0.01 step) and an error near 0; a delay beyond the bound (or a lead, s < 0) is not taken."""
+    T = np.linspace(0.0, 4.0, 401)
+    Z = 1.0 + 0.5 * T ** 2
+    T_exp = np.linspace(0.5, 3.0, 11)
+    for true_delay, expect in ((0.12, 0.12), (0.4, dam_break.MAX_GATE_DELAY), (-0.1, 0.0)):
+        Z_exp = 1.0 + 0.5 * np.clip(T_exp - true_delay, 0.0, None) ** 2
+        delay, error = dam_break.gate_delay_error(T, Z, T_exp, Z_exp)
+        assert delay == pytest.approx(expect, abs=1e-9), (true_delay, delay)
+        assert (error < 1e-3) == (true_delay == 0.12), (true_delay, error)
 
 
 def test_dam_break_3d_level0_front():
     """The 3D case is a slice a/2 deep, periodic across (measured on CPU at a/8: front 4.0 %, height 7.2 %; with
     the former side walls a/2 apart the height missed at 20.2 %, see test_dam_break_3d_side_walls_are_an_option)."""
     res = by_case(dam_break.run(level=0, device="cpu", dims=(3,)))
-    for name in ("dam_break_3d_front", "dam_break_3d_height"):
+    for name in ("dam_break_3d_front", "dam_break_3d_front_gate_delay", "dam_break_3d_height"):
         r = res[name]
         assert r.details["across"] == "periodic" and r.details["clamped"] == 0, r.details
         assert r.passed, (name, r.value, r.tolerance)
@@ -166,9 +185,12 @@ def test_dam_break_3d_slice_is_deep_enough_for_larger_supports():
 
 
 def test_koshizuka_2d_level0():
-    r = by_case(koshizuka.run(level=0, device="cpu"))["koshizuka_2d_front"]
-    assert r.spacing == pytest.approx(koshizuka.L / 10)
-    assert r.passed, (r.value, r.tolerance, r.details)
+    res = by_case(koshizuka.run(level=0, device="cpu"))
+    for name in ("koshizuka_2d_front", "koshizuka_2d_front_gate_delay"):
+        r = res[name]
+        assert r.spacing == pytest.approx(koshizuka.L / 10)
+        assert r.passed, (r.value, r.tolerance, r.details)
+    assert 0.0 <= res["koshizuka_2d_front_gate_delay"].details["gate_delay_T"] <= dam_break.MAX_GATE_DELAY
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -196,7 +218,8 @@ DFSPH = {"solver": "dfsph"}
 def test_dam_break_2d_level0_dfsph():
     """The same case, definitions and tolerances with solver='dfsph' (measured on CPU: front 4.1 %, height 7.2 %)."""
     res = by_case(dam_break.run(level=0, device="cpu", dims=(2,), numerics=DFSPH))
-    assert set(res) == {"dam_break_2d_front[dfsph]", "dam_break_2d_height[dfsph]"}
+    assert set(res) == {"dam_break_2d_front[dfsph]", "dam_break_2d_front_gate_delay[dfsph]",
+                        "dam_break_2d_height[dfsph]"}
     for r in res.values():
         assert r.details["numerics"] == DFSPH and r.details["clamped"] == 0
         assert r.details["iterations_per_substep"]["density"] >= 1.0  # the density solve works (measured ~4)

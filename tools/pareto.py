@@ -5,7 +5,9 @@ long; its ``simulate_collapse`` runs it and measures the front and the residual 
 x_front = 99.5th percentile of x + dx/2, eta = max y within one spacing of the back wall + dx/2) at spacing a/N,
 sampled at the measured times only. Errors: the mean relative errors of Z(T) over the measured front points
 (T <= 3.33) and of H(tau) over the measured height points (tau <= 3.44), no time shift, as ``warpsph validate``
-reports them; ``--until T`` stops at an earlier T (fewer points; for quick checks).
+reports them; ``--until T`` stops at an earlier T (fewer points; for quick checks). The front read with the gate's
+delay (``warpsph validate``'s ``*_front_gate_delay``) is not in the sweep: it needs the validation's dense sampling,
+and the sample times, hit exactly, would shorten DFSPH's long steps and bias its cost.
 
 Cost: ``process_cpu_time_s`` (time.process_time of the run: this process's CPU seconds; Warp's CPU kernels run in
 the calling thread) is the primary cost axis on a CPU shared with other jobs, because the wall time there includes
@@ -17,7 +19,9 @@ Sweep (2D; one setting changed at a time from the defaults at a/20): WCSPH spaci
 (wendland_c2 default, cubic, mueller2003); support_ratio h/dx; state_equation; pressure_force; density; c0
 multiplier (c0 = m x 10 sqrt(2 g 2a), the library's default rule at m = 1); artificial viscosity alpha;
 delta-SPH density_diffusion (with and without alpha); DFSPH (solver="dfsph") at a/10..a/40, its cfl 0.4..1.0
-(dt <= cfl dx / |v|max) at a/20, its force_factor 0.16 and 0.32 (dt <= force_factor sqrt(dx / |a|max), default
+(dt <= cfl dx / |v|max) at a/20, WCSPH with the wall term of sessions 1-12 (``walls=True``: full wall artificial
+viscosity, no impact term; the default walls are ``"normal"`` + the impact term since session 13) at a/10..a/40 at
+the default cfl and at 1.0, DFSPH's force_factor 0.16 and 0.32 (dt <= force_factor sqrt(dx / |a|max), default
 0.08, which is what sets dt in this flow at the default cfl 0.4) at the default cfl and at cfl 1.0, and its alpha;
 and the "Warp example_sph choices": kernel="mueller2003" (Poly6
 density, Spiky gradient, viscosity-kernel Laplacian), pressure_force="mueller2003", state_equation="mueller2003"
@@ -74,6 +78,11 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
     pts.update({f"alpha={a} dd=0.1": (w, 20, {"alpha": a, "density_diffusion": 0.1}) for a in (0.0, 0.02)})
     pts["a/40 alpha=0.02 dd=0.1"] = (w, 40, {"alpha": 0.02, "density_diffusion": 0.1})
     pts["cfl=1.0 alpha=0.05"] = (w, 20, {"cfl": 1.0, "alpha": 0.05})
+    # session 13: WCSPH's default walls became "normal" + the impact term; the full wall term of sessions 1-12
+    # (True, no impact term) is the best no-shift front and stays in the sweep at its former default points
+    old_walls = {"wall_artificial_viscosity": True, "wall_impact_pressure": False}
+    pts.update({f"walls=True/{n}": (w, n, dict(old_walls)) for n in (10, 15, 20, 30, 40)})
+    pts.update({f"walls=True a/{n} cfl=1.0": (w, n, {**old_walls, "cfl": 1.0}) for n in (10, 15, 20, 30, 40)})
     pts["warp_example"] = (w, 20, dict(WARP_EXAMPLE))
     pts["warp_example h=2dx"] = (w, 20, {**WARP_EXAMPLE, "support_ratio": 2.0})
     pts.update({f"dfsph/{n}": (d, n, {}) for n in (10, 15, 20, 25, 30, 40)})
@@ -100,6 +109,10 @@ def sweep_3d(levels=(8, 12)) -> dict[str, tuple[str, int, dict]]:
     pts = {f"3d {s}/{n}": (s, n, {}) for n in levels for s in ("wcsph", "dfsph")}
     for n in levels:
         pts[f"3d wcsph/{n} cfl=1.0"] = ("wcsph", n, {"cfl": 1.0})
+        # WCSPH's walls before session 13 (the full wall term, no impact term), at its defaults and at cfl 1.0
+        old_walls = {"wall_artificial_viscosity": True, "wall_impact_pressure": False}
+        pts[f"3d wcsph/{n} walls=True"] = ("wcsph", n, dict(old_walls))
+        pts[f"3d wcsph/{n} walls=True cfl=1.0"] = ("wcsph", n, {**old_walls, "cfl": 1.0})
         pts[f"3d dfsph/{n} ff=0.32 cfl=1.0"] = ("dfsph", n, {"cfl": 1.0, "force_factor": 0.32})
         # the artificial viscosity, as in the 2D sweep, for both solvers at their fast settings (session 10)
         for a in (0.02, 0.05):
