@@ -249,7 +249,7 @@ def test_dfsph_keywords_are_checked(device, keywords, name):
 def test_defaults_follow_the_solver():
     wc = ws.Numerics().validated(2)
     df = ws.Numerics(solver="dfsph").validated(2)
-    assert (wc.density, wc.boundary_density, wc.cfl, wc.force_factor) == ("continuity", "mirrored", 0.25, 0.25)
+    assert (wc.density, wc.boundary_density, wc.cfl, wc.force_factor) == ("continuity", "mirrored", 0.5, 0.25)
     assert (df.density, df.boundary_density, df.cfl) == ("summation", "akinci2012", 0.4)
     assert (df.density_tolerance, df.divergence_tolerance) == (5e-4, 1e-3)
 

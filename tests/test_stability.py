@@ -148,7 +148,7 @@ def test_largest_stable_cfl():
 
 def test_stress_table_summarises_a_csv():
     """`tools/stress.py --table CSV`: one row per set-up, classes in CFL order, margins over the solver's default cfl
-    (WCSPH 0.25, DFSPH 0.4), substeps at the smallest / default / largest factor (rows as read back from a CSV)."""
+    (WCSPH 0.5 since session 13, DFSPH 0.4), substeps at the smallest / default / largest factor (rows as read back from a CSV)."""
     stress = load_tool("stress")
 
     def row(setup, solver, cfl, cls, substeps):
@@ -162,7 +162,7 @@ def test_stress_table_summarises_a_csv():
     rows[-1]["setup"] = "dfsph dam_break default"
     lines = stress.markdown_table(rows).splitlines()
     assert len(lines) == 4
-    assert lines[2] == "| dam_break default | S S C | 0.5 | 0.5 | 2.0x | 240 / 240 / 60 | 0.010 |"
+    assert lines[2] == "| dam_break default | S S C | 0.5 | 0.5 | 1.0x | 240 / 120 / 60 | 0.010 |"
     assert lines[3] == ("| dfsph dam_break default | S | 0.4 | 0.4 | 1.0x | 50 / 50 / 50 | 0.010; 2.5+1.0 "
                         "iterations |")
 

@@ -21,7 +21,7 @@ multiplier (c0 = m x 10 sqrt(2 g 2a), the library's default rule at m = 1); arti
 delta-SPH density_diffusion (with and without alpha); DFSPH (solver="dfsph") at a/10..a/40, its cfl 0.4..1.0
 (dt <= cfl dx / |v|max) at a/20, WCSPH with the wall term of sessions 1-12 (``walls=True``: full wall artificial
 viscosity, no impact term; the default walls are ``"normal"`` + the impact term since session 13) at a/10..a/40 at
-the default cfl and at 1.0, DFSPH's force_factor 0.16 and 0.32 (dt <= force_factor sqrt(dx / |a|max), default
+the former default cfl 0.25 and at 1.0 (the default cfl is 0.5 since session 13), DFSPH's force_factor 0.16 and 0.32 (dt <= force_factor sqrt(dx / |a|max), default
 0.08, which is what sets dt in this flow at the default cfl 0.4) at the default cfl and at cfl 1.0, and its alpha;
 and the "Warp example_sph choices": kernel="mueller2003" (Poly6
 density, Spiky gradient, viscosity-kernel Laplacian), pressure_force="mueller2003", state_equation="mueller2003"
@@ -63,10 +63,10 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
     """name: (solver, N with spacing a/N, Scene.build changes) of the default 2D sweep."""
     w, d = "wcsph", "dfsph"
     pts = {f"default/{n}": (w, n, {}) for n in (10, 15, 20, 25, 30, 40)}
-    pts.update({f"cfl={c}": (w, 20, {"cfl": c}) for c in (0.1, 0.5, 1.0)})
+    pts.update({f"cfl={c}": (w, 20, {"cfl": c}) for c in (0.1, 0.25, 1.0)})  # the default is 0.5 since session 13
     pts["cfl=1.5"] = (w, 20, {"cfl": 1.5})
-    pts.update({f"a/{n} cfl={c}": (w, n, {"cfl": c}) for n, c in ((10, 1.0), (15, 1.0), (30, 0.5), (30, 1.0),
-                                                                  (40, 0.5), (40, 1.0))})
+    pts.update({f"a/{n} cfl={c}": (w, n, {"cfl": c}) for n, c in ((10, 1.0), (15, 1.0), (30, 0.25), (30, 1.0),
+                                                                  (40, 0.25), (40, 1.0))})
     pts.update({f"kernel={k}": (w, 20, {"kernel": k}) for k in ("cubic", "mueller2003")})
     pts.update({f"h/dx={r}": (w, 20, {"support_ratio": r}) for r in (1.5, 2.5, 3.0)})
     pts["state_equation=mueller2003"] = (w, 20, {"state_equation": "mueller2003"})
@@ -79,9 +79,10 @@ def sweep_2d() -> dict[str, tuple[str, int, dict]]:
     pts["a/40 alpha=0.02 dd=0.1"] = (w, 40, {"alpha": 0.02, "density_diffusion": 0.1})
     pts["cfl=1.0 alpha=0.05"] = (w, 20, {"cfl": 1.0, "alpha": 0.05})
     # session 13: WCSPH's default walls became "normal" + the impact term; the full wall term of sessions 1-12
-    # (True, no impact term) is the best no-shift front and stays in the sweep at its former default points
+    # (True, no impact term) is the best no-shift front and stays in the sweep at its former default points (with
+    # the former default cfl 0.25; the default became 0.5 in session 13 too)
     old_walls = {"wall_artificial_viscosity": True, "wall_impact_pressure": False}
-    pts.update({f"walls=True/{n}": (w, n, dict(old_walls)) for n in (10, 15, 20, 30, 40)})
+    pts.update({f"walls=True/{n}": (w, n, {**old_walls, "cfl": 0.25}) for n in (10, 15, 20, 30, 40)})
     pts.update({f"walls=True a/{n} cfl=1.0": (w, n, {**old_walls, "cfl": 1.0}) for n in (10, 15, 20, 30, 40)})
     pts["warp_example"] = (w, 20, dict(WARP_EXAMPLE))
     pts["warp_example h=2dx"] = (w, 20, {**WARP_EXAMPLE, "support_ratio": 2.0})
@@ -111,7 +112,7 @@ def sweep_3d(levels=(8, 12)) -> dict[str, tuple[str, int, dict]]:
         pts[f"3d wcsph/{n} cfl=1.0"] = ("wcsph", n, {"cfl": 1.0})
         # WCSPH's walls before session 13 (the full wall term, no impact term), at its defaults and at cfl 1.0
         old_walls = {"wall_artificial_viscosity": True, "wall_impact_pressure": False}
-        pts[f"3d wcsph/{n} walls=True"] = ("wcsph", n, dict(old_walls))
+        pts[f"3d wcsph/{n} walls=True"] = ("wcsph", n, {**old_walls, "cfl": 0.25})  # the former defaults
         pts[f"3d wcsph/{n} walls=True cfl=1.0"] = ("wcsph", n, {**old_walls, "cfl": 1.0})
         pts[f"3d dfsph/{n} ff=0.32 cfl=1.0"] = ("dfsph", n, {"cfl": 1.0, "force_factor": 0.32})
         # the artificial viscosity, as in the 2D sweep, for both solvers at their fast settings (session 10)

@@ -34,7 +34,7 @@ also record the pressure solvers' iterations per substep and the largest single 
     python tools/stress.py [--quick] [--solvers wcsph dfsph] [--cfl 0.05 0.1 ...] [--setups "dam_break default"]
     python tools/stress.py --device cuda
 Writes results/stress.csv and results/stress.png (one panel per solver; matplotlib, skipped if it is missing) and
-prints the largest stable CFL factor per set-up and the margin over the solver's default CFL (WCSPH 0.25,
+prints the largest stable CFL factor per set-up and the margin over the solver's default CFL (WCSPH 0.5 since session 13, 0.25 before;
 DFSPH 0.4).
 """
 
@@ -97,7 +97,7 @@ def default_setups() -> list[tuple[str, str, dict]]:
 
 QUICK = ("dam_break default", "dropped_column default", "colliding_columns default", "dfsph dam_break default",
          "dfsph dropped_column default", "dfsph colliding_columns default")
-QUICK_CFL = {"wcsph": (0.25, 1.0, 2.0), "dfsph": (0.4, 1.0, 2.0)}
+QUICK_CFL = {"wcsph": (0.5, 1.0, 2.0), "dfsph": (0.4, 1.0, 2.0)}
 
 
 def load_scene(key: str):
@@ -345,7 +345,7 @@ def main(argv=None) -> None:
     from warpsph.config import SOLVER_DEFAULTS
 
     print("\nlargest stable CFL factor per set-up (margin = largest contiguous stable factor / the solver's default "
-          "cfl: WCSPH 0.25, DFSPH 0.4):")
+          "cfl: WCSPH 0.5, DFSPH 0.4):")
     for name, solver in order:
         default_cfl = SOLVER_DEFAULTS[solver]["cfl"]
         best, contiguous = largest_stable([r for r in rows if r["setup"] == name])

@@ -24,7 +24,10 @@ SOLVER_DEFAULTS = {
     # WCSPH's walls since session 13: the wall term on the wall-normal velocity only, with the Riemann impact term
     # (no numerical tangential friction; the fronts then lead the experiments by their gates' delay: README,
     # docs/defaults.md follow-up 8)
-    "wcsph": {"density": "continuity", "boundary_density": "mirrored", "cfl": 0.25, "force_factor": 0.25,
+    # cfl 0.5 since session 13 (0.25 before): with those walls the stability map's three violent 2D scenes stay
+    # stable to 0.75 and the 3D ones to 1.5 (margins 1.5x / 3x; docs/stability.md); the fronts, heights and
+    # Kleefsman figures are those of 0.25 (docs/defaults.md, follow-up 9)
+    "wcsph": {"density": "continuity", "boundary_density": "mirrored", "cfl": 0.5, "force_factor": 0.25,
               "wall_artificial_viscosity": "normal", "wall_impact_pressure": True},
     # DFSPH: summation density with Akinci 2012 walls (Bender & Koschier 2017, Sec. 3), CFL 0.4 (their Sec. 6)
     "dfsph": {"density": "summation", "boundary_density": "akinci2012", "cfl": 0.4,
@@ -123,8 +126,8 @@ class Numerics:
         alpha: Monaghan (1992) artificial viscosity coefficient (dimensionless), 0 switches it off. DFSPH applies the
             same term with c0 the reference speed (the same numerical viscosity as WCSPH at the same alpha and c0;
             without it the 2D dam break runs 8 % ahead of Martin & Moyce and a resting tank keeps 0.04 m/s of noise).
-        cfl: Courant factor (dimensionless). WCSPH (default 0.25): dt <= cfl * l / (c0 + |v|max), l = h/2 the
-            smoothing length. DFSPH (default 0.4, Bender & Koschier 2017): dt <= cfl * dx / |v|max, i.e. no particle
+        cfl: Courant factor (dimensionless). WCSPH (default 0.5; 0.25 until session 13): dt <= cfl * l /
+            (c0 + |v|max), l = h/2 the smoothing length. DFSPH (default 0.4, Bender & Koschier 2017): dt <= cfl * dx / |v|max, i.e. no particle
             moves more than cfl particle diameters dx in a step (no speed of sound).
         force_factor: factor of the force criterion: WCSPH (default 0.25) dt <= force_factor * sqrt(l / |a|max);
             DFSPH (default 0.08) dt <= force_factor * sqrt(dx / |a|max), with |a| the non-pressure acceleration (at
