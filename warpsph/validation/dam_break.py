@@ -204,7 +204,8 @@ def gate_delay_result(case: str, T: np.ndarray, Z: np.ndarray, measured: np.ndar
     """
     delay, error = gate_delay_error(T, Z, measured[:, 0], measured[:, 1])
     return CaseResult(
-        case=f"{case}_gate_delay", metric="mean abs(Z_sim(T - s) - Z_exp) / Z_exp, best s in [0, 0.25]",
+        case=f"{case}_gate_delay",
+        metric=f"mean abs(Z_sim(T - s) - Z_exp) / Z_exp, s = {delay:.2f} T (best in [0, {MAX_GATE_DELAY}])",
         value=error, tolerance=tolerance, **common,
         details={**info, "gate_delay_T": delay, "T": measured[:, 0].tolist()},
         definition=f"{what} read with the experiment's gate delay: the instantly released column is compared "
