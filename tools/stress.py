@@ -34,8 +34,8 @@ also record the pressure solvers' iterations per substep and the largest single 
     python tools/stress.py [--quick] [--solvers wcsph dfsph] [--cfl 0.05 0.1 ...] [--setups "dam_break default"]
     python tools/stress.py --device cuda
 Writes results/stress.csv and results/stress.png (one panel per solver; matplotlib, skipped if it is missing) and
-prints the largest stable CFL factor per set-up and the margin over the solver's default CFL (WCSPH 0.5 since session 13, 0.25 before;
-DFSPH 0.4).
+prints the largest stable CFL factor per set-up and the margin over the solver's default CFL (WCSPH 0.5 since
+session 13, 0.25 before; DFSPH 0.4).
 """
 
 from __future__ import annotations

@@ -127,8 +127,9 @@ class Numerics:
             same term with c0 the reference speed (the same numerical viscosity as WCSPH at the same alpha and c0;
             without it the 2D dam break runs 8 % ahead of Martin & Moyce and a resting tank keeps 0.04 m/s of noise).
         cfl: Courant factor (dimensionless). WCSPH (default 0.5; 0.25 until session 13): dt <= cfl * l /
-            (c0 + |v|max), l = h/2 the smoothing length. DFSPH (default 0.4, Bender & Koschier 2017): dt <= cfl * dx / |v|max, i.e. no particle
-            moves more than cfl particle diameters dx in a step (no speed of sound).
+            (c0 + |v|max), l = h/2 the smoothing length. DFSPH (default 0.4, Bender & Koschier 2017):
+            dt <= cfl * dx / |v|max, i.e. no particle moves more than cfl particle diameters dx in a step (no speed
+            of sound).
         force_factor: factor of the force criterion: WCSPH (default 0.25) dt <= force_factor * sqrt(l / |a|max);
             DFSPH (default 0.08) dt <= force_factor * sqrt(dx / |a|max), with |a| the non-pressure acceleration (at
             rest |v| -> 0, and steps above about 0.1 sqrt(dx / g) leave the Jacobi solvers unconverged in a tank).

@@ -49,8 +49,8 @@ def gate_delay_error(times: np.ndarray, values: np.ndarray, t_exp: np.ndarray, v
 
 def best_time_shift(times: np.ndarray, values: np.ndarray, t_exp: np.ndarray, v_exp: np.ndarray,
                     max_shift: float, step: float, min_shift: float | None = None) -> tuple[float, float]:
-    """The delay s in [min_shift, max_shift] (default min_shift = -max_shift; same unit as ``times``) minimising the mean relative error of the
-    simulated series delayed by s, i.e. of values(t_exp - s) (linear interpolation of the sampled series;
+    """The delay s in [min_shift, max_shift] (default min_shift = -max_shift; same unit as ``times``) minimising
+    the mean relative error of the simulated series delayed by s, i.e. of values(t_exp - s) (linear interpolation of the sampled series;
     values(t) for t < times[0] is values[0], the state before the release) against v_exp; returns (s, error at s).
     s > 0: the experiment lags the simulation (e.g. a gate that takes a moment to clear). Only delays that read the
     run inside its sampled time are tried (s >= max(t_exp) - times[-1]): a run that ended would otherwise be read as

@@ -6,7 +6,8 @@ Set-up: a water column L = 0.146 m wide and 2L high at the back wall (x = 0) of 
 Error: mean_k |Z_sim - Z_exp| / Z_exp over the measured points with T > 0 (T = 0, Z = 1 holds by construction),
 no time shift; tolerance: the 5 % target + mean_k (dx/2) / x_k (see ``dam_break``). Best delay and its error in
 ``details``; the front read with the gate's delay (the best s in [0, 0.25] T, ``dam_break.gate_delay_result``) as
-``koshizuka_2d_front_gate_delay``; self-convergence against the finest level at levels >= 1. Levels: 2D L/10, L/20, L/40, L/80; 3D L/8, L/12, L/16, L/24 (level 3 is GPU-sized).
+``koshizuka_2d_front_gate_delay``; self-convergence against the finest level at levels >= 1. Levels: 2D L/10,
+L/20, L/40, L/80; 3D L/8, L/12, L/16, L/24 (level 3 is GPU-sized).
 """
 
 from __future__ import annotations
