@@ -22,8 +22,8 @@ delta-SPH density_diffusion (with and without alpha); DFSPH (solver="dfsph") at 
 (dt <= cfl dx / |v|max) at a/20, WCSPH with the wall term of sessions 1-12 (``walls=True``: full wall artificial
 viscosity, no impact term; the default walls are ``"normal"`` + the impact term since session 13) at a/10..a/40 at
 the former default cfl 0.25 and at 1.0 (the default cfl is 0.5 since session 13), DFSPH's force_factor 0.16 and
-0.32 (dt <= force_factor sqrt(dx / |a|max), default 0.08, which is what sets dt in this flow at the default cfl 0.4) at the default cfl and at cfl 1.0, and its alpha;
-and the "Warp example_sph choices": kernel="mueller2003" (Poly6
+0.32 (dt <= force_factor sqrt(dx / |a|max), default 0.08, which is what sets dt in this flow at the default cfl
+0.4) at the default cfl and at cfl 1.0, and its alpha; and the "Warp example_sph choices": kernel="mueller2003" (Poly6
 density, Spiky gradient, viscosity-kernel Laplacian), pressure_force="mueller2003", state_equation="mueller2003"
 (p = k (rho - rho0)), support_ratio=1.0 (h = dx), summation density, no gradient correction, alpha = 0. What cannot
 be mimicked here: the example's fixed time step (0.01 h in its units; warpsph uses the CFL step), its non-SI
