@@ -104,6 +104,20 @@ def test_wall_artificial_viscosity_normal_only_resists_motion_into_the_wall(devi
     assert abs(w_normal[0] - w_off[0]) < 0.25 * abs(w_full[0] - w_off[0]), (w_normal, w_off, w_full)
 
 
+def test_default_wcsph_walls_exert_no_tangential_friction(device):
+    """WCSPH's default walls (session 13): a particle sliding along the floor moves exactly as with the wall term off
+    (neither the normal-only artificial viscosity nor the impact term acts along a wall), while DFSPH's default, the
+    full term, brakes it."""
+    v_default, cfg = sliding_particle(device, alpha=0.1)
+    v_off, _ = sliding_particle(device, alpha=0.1, wall_artificial_viscosity=False, wall_impact_pressure=False)
+    assert cfg.wall_artificial_viscosity == "normal" and cfg.wall_impact_pressure
+    np.testing.assert_array_equal(v_default, v_off)
+    v_dfsph, cfg_dfsph = sliding_particle(device, solver="dfsph", alpha=0.1)
+    v_dfsph_off, _ = sliding_particle(device, solver="dfsph", alpha=0.1, wall_artificial_viscosity=False)
+    assert cfg_dfsph.wall_artificial_viscosity is True
+    assert v_dfsph[0] < v_dfsph_off[0] - 1e-4, (v_dfsph, v_dfsph_off)
+
+
 def test_wall_artificial_viscosity_choices():
     """Defaults by solver (docs/defaults.md, follow-up 8): WCSPH's walls have no numerical tangential friction, with
     the impact term; DFSPH keeps the full wall term (with "normal" its splashes reach the walls)."""
