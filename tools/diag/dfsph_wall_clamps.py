@@ -12,6 +12,7 @@ import argparse
 
 import numpy as np
 
+from warpsph.cli import parse_assignments
 from warpsph.validation import dam_break as db
 from warpsph.validation import kleefsman as kl
 
@@ -23,14 +24,8 @@ def main() -> None:
     ap.add_argument("--until", type=float, default=0.35, help="s")
     ap.add_argument("--numerics", nargs="*", default=[])
     args = ap.parse_args()
-    numerics = {"solver": "dfsph", "wall_artificial_viscosity": "normal"}
-    for item in args.numerics:
-        k, v = item.split("=", 1)
-        numerics[k] = {"True": True, "False": False}.get(v, v)
-        try:
-            numerics[k] = float(v) if "." in v or "e" in v else int(v)
-        except ValueError:
-            pass
+    numerics = {"solver": "dfsph", "wall_artificial_viscosity": "normal",
+                **parse_assignments(args.numerics, "--numerics")}
     if args.case == "dam_break":
         dx = db.A / db.DIVISIONS[3][args.level]
         scene, time_unit, sample = db.collapse_scene(3, db.A, dx, db.TANK_LENGTH * db.A), np.sqrt(db.A / (2 * db.G)), 0.005
