@@ -58,7 +58,6 @@ DEFAULT_WALL_ARTIFICIAL_VISCOSITY = {"wcsph": "normal", "dfsph": True}
 STABILITY_LIMITS = {"wcsph": {"cfl": 1.0, "force_factor": 1.0, "viscous_factor": 0.25},
                     "dfsph": {"cfl": 2.0, "force_factor": 1.0, "viscous_factor": 0.25}}
 CLAMP_POLICIES = ("diverge", "count")
-
 #: clamps tolerated since the start under clamp_policy="diverge", as a fraction of the fluid particles (floored: a
 #: run of fewer than 1000 particles diverges at its first clamp). One simulated second of the 3D dam break at 1e6
 #: particles (H200) clamps 3 particles with WCSPH and 327 with DFSPH at the impact on the far wall, a local defect of
@@ -70,6 +69,7 @@ CLAMP_ALLOWANCE = 1.0e-3
 def clamp_allowance(fluid_count: int) -> int:
     """The clamps tolerated under clamp_policy="diverge" for ``fluid_count`` particles (CLAMP_ALLOWANCE, floored)."""
     return int(CLAMP_ALLOWANCE * int(fluid_count))
+
 
 @dataclass(frozen=True)
 class CommonOptions:
@@ -393,6 +393,7 @@ def _resolve_common(o: CommonOptions, dim: int) -> CommonOptions:
         max_dt=_check_time_step_factor("max_dt", o.max_dt), reorder_every=o.reorder_every,
         max_particles=max_particles, allow_unstable=check_bool("allow_unstable", o.allow_unstable),
         clamp_policy=o.clamp_policy, surface_tension_model=o.surface_tension_model)
+
 
 def _check_stability(solver: str, common: CommonOptions, solver_options) -> None:
     """ValueError (RuntimeWarning with ``allow_unstable``) for a time-step factor above ``STABILITY_LIMITS``."""

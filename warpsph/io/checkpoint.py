@@ -323,14 +323,14 @@ def load(path, device, rebuild):
         # and before Numerics.gradient_cache existed DFSPH recomputed its gradients: the same values
         meta["numerics"].setdefault("gradient_cache", False)
         numerics.setdefault("gradient_cache", False)
+        # and before Numerics.wall_hydrostatic_pressure existed DFSPH's walls had none
+        meta["numerics"].setdefault("wall_hydrostatic_pressure", False)
+        numerics.setdefault("wall_hydrostatic_pressure", False)
         # and before the size guard, the stability bounds and the clamp policy existed a run had no particle limit,
         # took any time-step factor and counted its clamps
         for name, old in (("max_particles", None), ("allow_unstable", True), ("clamp_policy", "count")):
             meta["numerics"].setdefault(name, old)
             numerics.setdefault(name, old)
-        # and before Numerics.wall_hydrostatic_pressure existed DFSPH's walls had none
-        meta["numerics"].setdefault("wall_hydrostatic_pressure", False)
-        numerics.setdefault("wall_hydrostatic_pressure", False)
         # and before Numerics.surface_tension_model existed a scene had no surface tension (the model is the default's)
         meta["numerics"].setdefault("surface_tension_model", "csf")
         numerics.setdefault("surface_tension_model", "csf")
