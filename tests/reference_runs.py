@@ -108,7 +108,8 @@ FIELDS = ("positions", "velocities", "densities", "pressures")
 def run(name: str, device: str = "cpu") -> dict:
     """Builds and runs reference run ``name`` for DURATION s; returns its fields (id order) and counters."""
     make, solver, numerics = RUNS[name]
-    sim = make().build(device=device, solver=solver, **numerics)
+    # the per-substep list unless a run names its skin: the stored results pin the list built anew every substep
+    sim = make().build(device=device, solver=solver, **{"neighbour_skin": 0.0, **numerics})
     sim.advance(DURATION)
     out = {field: getattr(sim, field)() for field in FIELDS}
     out["substeps"] = np.array(sim.substeps)

@@ -62,9 +62,35 @@ def test_resolve_fills_every_default_once(solver):
     assert cpu.neighbour_list is True and cpu.wall_impact_pressure is True and cpu.wall_sums == "scatter"
     assert cpu.gradient_cache is (solver == "dfsph")  # measured to pay on the CPU, DFSPH only
     assert cpu.density_diffusion == (options.DEFAULT_DENSITY_DIFFUSION if solver == "wcsph" else 0.0)
+    assert cpu.neighbour_skin == options.DEFAULT_SKIN  # a Verlet list pays on the CPU
     unresolved_device = n.resolve(3)
     assert unresolved_device.wall_sums is None and unresolved_device.gradient_cache is None
+    assert unresolved_device.neighbour_skin is None
     assert cpu.resolve(3, "cpu") == cpu  # resolving is idempotent
+
+
+def test_the_default_skin_follows_the_device_the_list_and_the_solids():
+    assert options.default_neighbour_skin(True, True, False) == options.DEFAULT_SKIN
+    assert options.default_neighbour_skin(False, True, False) == 0.0  # CUDA: measured not to pay in a flow
+    assert options.default_neighbour_skin(True, False, False) == 0.0  # no list, no skin
+    assert options.default_neighbour_skin(True, True, True) == 0.0  # moving walls leave the skin list's pairs
+    assert ws.Numerics(neighbour_list=False).resolve(2, "cpu").neighbour_skin == 0.0
+    assert ws.Numerics().resolve(2, "cpu", moving_solids=True).neighbour_skin == 0.0
+    assert ws.Numerics(neighbour_skin=0.0).resolve(2, "cpu").neighbour_skin == 0.0  # a given value stays
+    assert ws.Numerics(neighbour_skin=0.3).resolve(2, "cpu", moving_solids=True).neighbour_skin == 0.3
+
+
+def test_scenes_build_with_the_default_skin_where_it_applies():
+    scene = ws.Scene(dim=2, spacing=0.02)
+    scene.add_tank((0.0, 0.0), (0.4, 0.3))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.2))
+    listed = scene.build(device="cpu").solver.neighbours
+    assert listed.skin == pytest.approx(options.DEFAULT_SKIN * listed.support_radius)
+    moving = ws.Scene(dim=2, spacing=0.02)
+    moving.add_tank((0.0, 0.0), (0.4, 0.3), motion=ws.motion.Oscillation("x", 0.01, 1.5))
+    moving.add_fluid_block((0.0, 0.0), (0.1, 0.2))
+    sim = moving.build(device="cpu")  # the default gives way to moving walls instead of refusing them
+    assert sim.model.numerics.neighbour_skin == 0.0 and sim.solver.neighbours.skin == 0.0
 
 
 def test_the_checkpoint_form_rebuilds_the_same_options():

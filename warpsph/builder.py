@@ -120,7 +120,7 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
         raise ValueError(f"build: unknown keyword(s) {sorted(unknown)}; allowed: {sorted(Numerics.keywords())}")
     wp_device = resolve_device(device)
     numerics = _surface_tension.default_numerics(scene, numerics)  # h/dx = 3 with the CSF surface tension
-    num = Numerics(solver=solver, **numerics).resolve(scene.dim, wp_device)
+    num = Numerics(solver=solver, **numerics).resolve(scene.dim, wp_device, scene.has_moving_solids)
     solver_cls = solver_class(num.solver)
     if not scene.fluid_blocks and not scene.fluid_meshes and not scene.emitters:
         raise ValueError("build: the scene has no fluid; add one with add_fluid_block(lower, upper) or "

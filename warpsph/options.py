@@ -66,6 +66,19 @@ CLAMP_POLICIES = ("diverge", "count")
 CLAMP_ALLOWANCE = 1.0e-3
 
 
+#: the Verlet skin (fraction of h) a list takes by default on the CPU (docs/performance.md#verlet-skin): there it pays
+#: in a developed flow (2 cores: 0.65-0.69x the substep time from 1.8k to 1e5 particles). On CUDA it does not: one
+#: H100 ran 1 simulated second of the 1e6 dam break at 552 substeps/s without it and at 557 falling to 425 with
+#: skin 0.1 (the list is rebuilt every few substeps once the flow is fast, and each substep filters the longer list)
+DEFAULT_SKIN = 0.1
+
+
+def default_neighbour_skin(is_cpu: bool, neighbour_list: bool, moving_solids: bool) -> float:
+    """``neighbour_skin``'s default: DEFAULT_SKIN on the CPU with the neighbour list, else 0; 0 where solids move
+    (the Verlet list keeps wall pairs from its last build)."""
+    return DEFAULT_SKIN if is_cpu and neighbour_list and not moving_solids else 0.0
+
+
 def clamp_allowance(fluid_count: int) -> int:
     """The clamps tolerated under clamp_policy="diverge" for ``fluid_count`` particles (CLAMP_ALLOWANCE, floored)."""
     return int(CLAMP_ALLOWANCE * int(fluid_count))
@@ -203,8 +216,9 @@ class NeighbourOptions:
     neighbour_list: bool | None = None
     #: list slots per particle (fluid and wall together); None: 1.5 x the lattice sites in a ball of radius h
     neighbour_capacity: int | None = None
-    #: Verlet skin as a fraction of h, in [0, 1]; 0: the list is found anew every substep
-    neighbour_skin: float = 0.0
+    #: Verlet skin as a fraction of h, in [0, 1]; 0: the list is found anew every substep; None: by device and
+    #: size (``default_neighbour_skin``)
+    neighbour_skin: float | None = None
 
 
 #: group name -> class, in the order ``Numerics`` holds them
@@ -323,14 +337,15 @@ class Numerics:
 
     # ---- resolution: every default, once -------------------------------------------------------------------
     def validated(self, dim: int) -> "Numerics":
-        """``resolve(dim)`` without a device: the device-dependent defaults (``wall_sums``, ``gradient_cache``)
-        stay ``None``."""
+        """``resolve(dim)`` without a device: the device-dependent defaults (``wall_sums``, ``gradient_cache``,
+        ``neighbour_skin``) stay ``None``."""
         return self.resolve(dim, None)
 
-    def resolve(self, dim: int, device=None) -> "Numerics":
+    def resolve(self, dim: int, device=None, moving_solids: bool = False) -> "Numerics":
         """The options with every ``None`` default filled in and every value checked (``ValueError`` naming the
         keyword). ``dim``: 2 or 3; ``device``: the Warp device the simulation runs on (None: leave the
-        device-dependent defaults unresolved)."""
+        device-dependent defaults unresolved); ``moving_solids``: whether a solid of the scene moves
+        (``neighbour_skin``'s default, ``default_neighbour_skin``)."""
         check_choice("solver", self.solver, SOLVERS)
         dfsph = self.solver == "dfsph"
         for keyword, value in self._fixed.items():
@@ -354,6 +369,9 @@ class Numerics:
             if dfsph_options.gradient_cache is None:  # measured to pay on the CPU (docs/performance.md#dfsph)
                 dfsph_options = dataclasses.replace(dfsph_options,
                                                     gradient_cache=dfsph and neighbours.neighbour_list and is_cpu)
+            if neighbours.neighbour_skin is None:
+                neighbours = dataclasses.replace(neighbours, neighbour_skin=default_neighbour_skin(
+                    is_cpu, neighbours.neighbour_list, moving_solids))
         if dfsph_options.gradient_cache and not neighbours.neighbour_list:
             raise ValueError("gradient_cache=True needs neighbour_list=True (the gradients are stored per list "
                              "entry); leave gradient_cache unset or False")
@@ -487,10 +505,11 @@ def _resolve_neighbours(o: NeighbourOptions) -> NeighbourOptions:
         raise ValueError(f"neighbour_list must be True, False or None (on); got {o.neighbour_list!r}")
     capacity = None if o.neighbour_capacity is None else check_positive_int("neighbour_capacity",
                                                                             o.neighbour_capacity, minimum=1)
-    skin = check_non_negative("neighbour_skin", o.neighbour_skin, "(fraction of h)")
-    if skin > 1.0:
+    skin = None if o.neighbour_skin is None else check_non_negative("neighbour_skin", o.neighbour_skin,
+                                                                      "(fraction of h)")
+    if skin is not None and skin > 1.0:
         raise ValueError(f"neighbour_skin (fraction of h) must lie in [0, 1], e.g. 0.2; got {skin}")
-    if skin > 0.0 and o.neighbour_list is False:
+    if skin and o.neighbour_list is False:
         raise ValueError("neighbour_skin > 0 needs neighbour_list=True (it is the skin of the neighbour list)")
     listed = True if o.neighbour_list is None else o.neighbour_list  # measured to pay (docs/performance.md)
     return NeighbourOptions(neighbour_list=listed, neighbour_capacity=capacity, neighbour_skin=skin)

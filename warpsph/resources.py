@@ -211,7 +211,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
         capacity = int(numerics.neighbour_capacity or default_capacity(ratio, dim))
         dev[f"neighbour list (neighbour_capacity = {capacity} slots per particle)"] = (
             4 * capacity * n + 20 * n + (12 * nb if nb else 0) + cells)
-        if numerics.neighbour_skin > 0.0:
+        if numerics.neighbour_skin:  # None (unresolved, no device): no skin list
             skin = default_capacity(ratio * (1.0 + numerics.neighbour_skin), dim)
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n
     if numerics.solver == "dfsph":
@@ -237,7 +237,8 @@ def estimate_memory(scene, solver: str = "wcsph", device=None, **numerics) -> Me
     and the device and host bytes by part (``MemoryEstimate``). ``scene``: a ``Scene`` or ``SceneDescription``;
     ``device``: None for Warp's current device; ``numerics``: ``Scene.build``'s keywords (checked as there)."""
     wp_device = resolve_device(device)
-    return estimate(scene, Numerics(solver=solver, **numerics).resolve(scene.dim, wp_device), wp_device)
+    resolved = Numerics(solver=solver, **numerics).resolve(scene.dim, wp_device, scene.has_moving_solids)
+    return estimate(scene, resolved, wp_device)
 
 
 def _device_name(device) -> str:

@@ -187,7 +187,8 @@ def test_default_capacity_and_bad_keywords():
 
 def test_bench_measures_both_list_settings(tmp_path):
     rc = main(["bench", "--device", "cpu", "--n", "300", "--repeats", "1", "--warmup", "1", "--variants", "2d",
-               "--support-ratios", "default", "--no-example", "--neighbour-list", "both", "--out", str(tmp_path)])
+               "--support-ratios", "default", "--no-example", "--neighbour-list", "both", "--numerics", "neighbour_skin=0",
+               "--out", str(tmp_path)])
     assert rc == 0
     rows = json.loads((tmp_path / "bench_cpu.json").read_text())["rows"]
     assert [r["neighbour_list"] for r in rows] == ["off", "on"]
