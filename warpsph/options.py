@@ -67,9 +67,10 @@ CLAMP_ALLOWANCE = 1.0e-3
 
 
 #: the Verlet skin (fraction of h) a list takes by default on the CPU (docs/performance.md#verlet-skin): there it pays
-#: in a developed flow (2 cores: 0.65-0.69x the substep time from 1.8k to 1e5 particles). On CUDA it does not: one
-#: H100 ran 1 simulated second of the 1e6 dam break at 552 substeps/s without it and at 557 falling to 425 with
-#: skin 0.1 (the list is rebuilt every few substeps once the flow is fast, and each substep filters the longer list)
+#: in a developed flow (2 cores, 3D dam break after 0.15 s: 0.92x the mean substep time, 0.72x the median). On CUDA
+#: it does not: one H100 ran 1 simulated second of the 1e6 dam break at 552 substeps/s without it and at 557 falling
+#: to 425 with skin 0.1 (the list is rebuilt every few substeps once the flow is fast, and each substep filters the
+#: longer list)
 DEFAULT_SKIN = 0.1
 
 

@@ -32,6 +32,7 @@ def test_bench_cli_writes_results(tmp_path, capsys):
         assert r["particle_steps_per_s"] == pytest.approx(r["fluid"] / (r["substep_mean_ms"] * 1e-3))
         assert r["example"] == "ran"
         assert r["ratio_substep_over_example"] == pytest.approx(r["substep_median_ms"] / r["example_total_ms"])
+        assert r["ratio_mean_substep_over_example"] == pytest.approx(r["substep_mean_ms"] / r["example_total_ms"])
         # the same work as the example's three passes: with continuity density (the default) our density sum is
         # in the continuity pass, which is timed and counted
         assert r["density_method"] == "continuity" and r["continuity_ms"] > 0
@@ -43,6 +44,15 @@ def test_bench_cli_writes_results(tmp_path, capsys):
     with (tmp_path / "bench_cpu.csv").open() as f:
         assert len(list(csv.DictReader(f))) == 2
     assert "substep ms" in capsys.readouterr().out
+
+
+def test_bench_advances_the_flow_before_timing(tmp_path):
+    """--advance runs the dam break that many simulated seconds before the timed substeps (a developed flow)."""
+    rc = main(["bench", "--device", "cpu", "--n", "300", "--repeats", "1", "--warmup", "1", "--variants", "2d",
+               "--support-ratios", "default", "--no-example", "--advance", "0.02", "--out", str(tmp_path)])
+    assert rc == 0
+    row = json.loads((tmp_path / "bench_cpu.json").read_text())["rows"][0]
+    assert row["timed_from_s"] >= 0.02
 
 
 def test_bench_rejects_bad_options(capsys):

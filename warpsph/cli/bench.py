@@ -308,8 +308,10 @@ def format_kernel_table(table: list[dict]) -> str:
 
 
 def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: int, example, numerics: dict,
-            graph: bool = False, kernels: bool = False) -> dict:
-    """One row: our substep and phases, Warp's example on the same fluid, neighbour counts, memory."""
+            graph: bool = False, kernels: bool = False, advance: float = 0.0) -> dict:
+    """One row: our substep and phases, Warp's example on the same fluid, neighbour counts, memory. ``advance``:
+    simulated seconds run after the warm-up and before timing (a developed flow instead of the column just
+    released)."""
     dev = wp.get_device(device)
     row = {"variant": variant, "n_target": n, "device": str(dev), "device_name": getattr(dev, "name", str(dev))}
     free = free_memory(dev)
@@ -344,6 +346,9 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
         held = [sim.state, sim._next, s, m, m.coefficients] + ([s.neighbours] if s.neighbours is not None else [])
         row["bytes_per_fluid_particle"] = array_bytes(*held) / sim.fluid_count
         row["memory_method"] = "sum of wp.array nbytes (hash grids excluded)"
+    if advance > 0.0:
+        sim.advance(advance)
+    row["timed_from_s"] = float(sim.time)  # simulated time at the first timed substep
     step = summarise(timer.times(sim.substep, repeats))
     row.update({f"substep_{k}": v for k, v in step.items()})
     row["particle_steps_per_s"] = sim.fluid_count / (step["mean_ms"] * 1e-3)  # the mean: rebuild steps included
@@ -394,6 +399,7 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
     total = summarise(timer.times(ex.all, repeats))["median_ms"]
     row["example_total_ms"] = total
     row["ratio_substep_over_example"] = step["median_ms"] / total
+    row["ratio_mean_substep_over_example"] = step["mean_ms"] / total  # a Verlet list's rebuild steps included
     # the example's grid + density + accelerations against ours: grid + (summation density or the state equation)
     # + accelerations, plus the continuity pass where the density sum lives there (it also drifts the positions)
     if "accelerations_ms" in row:
@@ -412,6 +418,7 @@ COLUMNS = [("variant", "variant", "{}"), ("neighbour_list", "list", "{}"), ("flu
            ("grid_density_ms", "grid+dens", "{:.3f}"), ("accelerations_ms", "accel", "{:.3f}"),
            ("continuity_ms", "continuity", "{:.3f}"),
            ("example_total_ms", "warp ex ms", "{:.3f}"), ("ratio_substep_over_example", "ratio", "{:.2f}"),
+           ("ratio_mean_substep_over_example", "mean ratio", "{:.2f}"),
            ("mean_fluid_neighbours", "nbrs", "{:.1f}"), ("mean_wall_neighbours", "wall nbrs", "{:.1f}"),
            ("bytes_per_fluid_particle", "B/particle", "{:.0f}")]
 
@@ -458,6 +465,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="untimed substeps before timing (default 20: past the first reordering into cell order, "
                         "without which the neighbour list's writes scatter: 1e6 on an H100, list 4.1 ms after 3 "
                         "substeps, 1.8 ms after 25)")
+    p.add_argument("--advance", type=float, default=0.0,
+                   help="simulated seconds to run after the warm-up, before timing (default 0: the column just "
+                        "released; e.g. 0.15 for the dam break's developed flow, where a Verlet list rebuilds often)")
     p.add_argument("--support-ratios", default="default,2",
                    help="comma-separated h/dx values; 'default' is Numerics' default (default: default,2)")
     p.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")
@@ -540,7 +550,7 @@ def run(args) -> int:
                         if not listed:
                             kw.pop("neighbour_skin", None)  # a skin belongs to the list's row only
                     row = measure(n, variant, ratio, dev, repeats, args.warmup, example, kw, graph=args.graph,
-                                  kernels=args.kernels)
+                                  kernels=args.kernels, advance=args.advance)
                     row["support_ratio_requested"] = "default" if ratio is None else ratio
                     rows.append(row)
                     print(format_table([row]).splitlines()[-1], flush=True)
