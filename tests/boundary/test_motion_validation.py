@@ -51,6 +51,38 @@ def test_column_heights_of_a_resting_lattice_are_its_depth():
     assert sloshing.surface_height(pts, 0.0, 1.5 * dx, dx) == pytest.approx(depth)
 
 
+def test_elevations_take_the_lattice_volume_out_of_the_column_sums():
+    """Particles of volume V0 = 0.964 dx^2 (h = 2 dx) on a lattice of dx: the column sums are 0.964 of the columns'
+    heights, and the elevation calibrated on the resting column is the extra row's dx, not 0.964 dx."""
+    dx, depth, fraction = 0.01, 0.1, 0.964
+    probes = np.array([0.3, 0.5])
+
+    def column(rows):
+        x, y = np.meshgrid((np.arange(100) + 0.5) * dx, (np.arange(rows) + 0.5) * dx, indexing="ij")
+        pts = np.stack([x.ravel(), y.ravel()], 1)
+        return wavemaker.column_heights(pts, np.full(len(pts), fraction * dx * dx), probes, 1.5 * dx)
+
+    heights = np.array([column(10), column(11)])
+    np.testing.assert_allclose(heights[0], fraction * depth, rtol=1e-6)
+    np.testing.assert_allclose(wavemaker.elevations(heights, 1.0, depth)[1], dx, rtol=1e-6)
+
+
+def test_first_mode_elevation_of_a_cosine_surface():
+    """Columns of depth d + a cos(pi x / L) filled at uniform density: the mass moment gives a; a resting lattice
+    gives 0."""
+    length, depth, n = 0.4, 0.1, 40
+    xs = (np.arange(n) + 0.5) * length / n
+    for a in (0.0, 0.002, 0.01):
+        pts, masses = [], []
+        for x in xs:
+            top = depth + a * math.cos(math.pi * x / length)
+            rows = 10
+            pts += [(x, (j + 0.5) * top / rows) for j in range(rows)]
+            masses += [top / rows] * rows
+        value = sloshing.first_mode_elevation(np.array(pts), np.array(masses), length)
+        assert value == pytest.approx(a, abs=1e-12)
+
+
 def test_blocks_around_tile_the_region_without_overlap():
     rng = np.random.default_rng(0)
     blocks = buoyancy.blocks_around((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), (0.2, 0.3, 0.4), (0.5, 0.6, 0.9))

@@ -17,16 +17,17 @@ interpolated) and the period of a damped sinusoid fitted to it, eta ~ e^{-lambda
 + c (least squares over a grid of omega and lambda), measure its period; the fit's is the result (it uses the
 whole record, which the crossings of a small, decaying elevation read with noise). Result: |T / T_1 - 1|, target
 TOLERANCE = 5 %. Details: the zero-crossing period and the number of periods, the elevation's amplitude and its decay
-per period, the right wall's elevation (opposite in phase in the first mode: their correlation).
+per period, the right wall's elevation (opposite in phase in the first mode: their correlation), and the same fit to
+the first mode's amplitude from the mass moment of every particle (``first_mode_elevation``), which no single
+particle at the wall can disturb.
 
-Numerics: the case runs with NUMERICS (alpha = 0.02, no density diffusion; a run's own numerics take precedence),
-as the wave maker does (``warpsph.validation.wavemaker``). What was measured (CPU; docs/moving_boundaries.md#
-validation): T / T_1 = 0.947 at d/10 and 0.922 at d/20 (0.926 with the WCSPH defaults at d/20). A linear first mode
-started from its own velocity field (no tank motion; its amplitude from the whole surface's projection on the mode)
-gives the same picture, so it is the SPH free surface, not the moving walls: at d/10 T / T_1 = 0.993 for a 3 mm
-wave and 0.909 for 6 mm, at d/20 0.948 and 0.920; alpha = 0.1 gives 0.915 (d/10, 3 mm). The period shortens with
-the amplitude, which linear (and, at this depth, weakly nonlinear) theory does not do, and it does not converge
-between d/10 and d/20.
+Numerics: the case runs with NUMERICS (h = 3 dx, alpha = 0.02, no density diffusion; a run's own numerics take
+precedence), as the wave maker does (``warpsph.validation.wavemaker``). At the default h = 2 dx the kernel reaches
+only the 8 nearest lattice neighbours, and the wave's shear of the lattice feeds its energy into particle noise:
+the free mode decays by up to 60 % a period and its period scatters from 0.90 to 1.00 T_1 with the amplitude,
+worse at d/20 than at d/10 (docs/moving_boundaries.md#numerics-for-waves). What was measured (CPU;
+docs/moving_boundaries.md#validation): T / T_1 = 0.978 at d/10 and 0.985 at d/20 (from the mass moment 0.978 and
+0.986); at h = 2 dx 0.947 and 0.922.
 
 Levels: d / dx = 10, 20, 40, 80.
 """
@@ -52,7 +53,7 @@ FREE_PERIODS = 5
 SAMPLES_PER_PERIOD = 20
 DIVISIONS = (10, 20, 40, 80)  # d / dx per level
 #: the numerics the case runs with unless a run passes its own (see the module docstring)
-NUMERICS = {"alpha": 0.02, "density_diffusion": 0.0}
+NUMERICS = {"alpha": 0.02, "density_diffusion": 0.0, "support_ratio": 3.0}
 #: the target on the period (the task's 5 %)
 TOLERANCE = 0.05
 
@@ -68,6 +69,15 @@ def surface_height(positions: np.ndarray, lower: float, upper: float, spacing: f
     (positions (N, dim) m); NaN without a particle there."""
     sel = (positions[:, 0] >= lower) & (positions[:, 0] < upper)
     return float(positions[sel, 1].max() + 0.5 * spacing) if np.any(sel) else math.nan
+
+
+def first_mode_elevation(positions: np.ndarray, masses: np.ndarray, length: float = LENGTH) -> float:
+    """The first mode's surface amplitude a_1 (m) of eta = a_1 cos(pi x / L) + ...: 2 sum_i m_i cos(k x_i) y_i /
+    sum_i m_i with k = pi / L (positions (N, dim) m, masses (N,) kg). The mass moment is rho int cos(k x) (d + eta)^2
+    / 2 dx = rho d a_1 L / 2 to first order in eta (zero at rest), a sum over every particle rather than one
+    particle at a wall."""
+    k = math.pi / length
+    return float(2.0 * np.sum(masses * np.cos(k * positions[:, 0]) * positions[:, 1]) / np.sum(masses))
 
 
 def upward_crossings(times: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -113,7 +123,8 @@ def simulate(spacing: float, device=None, **numerics) -> dict:
     sim = scene.build(device=device, **counting_clamps(numerics))
     width = 1.5 * spacing
     clock = Stopwatch()
-    times, left, right = [], [], []
+    masses = sim.state.masses.numpy()[sim._order()].astype(np.float64)
+    times, left, right, mode = [], [], [], []
     end = (EXCITATION_PERIODS + SETTLE_PERIODS + FREE_PERIODS) * period
     frame = period / SAMPLES_PER_PERIOD
     k = 0
@@ -127,9 +138,10 @@ def simulate(spacing: float, device=None, **numerics) -> dict:
             times.append(t)
             left.append(surface_height(x, 0.0, width, spacing) - DEPTH)
             right.append(surface_height(x, LENGTH - width, LENGTH, spacing) - DEPTH)
+            mode.append(first_mode_elevation(x, masses))
         k += 1
     return {"sim": sim, "wall": clock.elapsed, "period": period, "times": np.array(times),
-            "left": np.array(left), "right": np.array(right)}
+            "left": np.array(left), "right": np.array(right), "mode": np.array(mode)}
 
 
 def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None) -> list[CaseResult]:
@@ -147,6 +159,8 @@ def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None)
     omega_fit, damping = damped_sinusoid(t[sel], left[sel], 2.0 * math.pi / period)
     measured = 2.0 * math.pi / omega_fit
     value = abs(measured / period - 1.0)
+    mode = out["mode"][sel]
+    mode_omega, mode_damping = damped_sinusoid(t[sel], mode, 2.0 * math.pi / period)
     amplitudes = []
     for c0, c1 in zip(crossings[:-1], crossings[1:]):
         window = (t >= c0) & (t < c1)
@@ -154,6 +168,8 @@ def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None)
     decay = float(np.mean(np.array(amplitudes[1:]) / np.array(amplitudes[:-1]))) if len(amplitudes) > 1 else math.nan
     details = {"depth_over_dx": DIVISIONS[level], "T1_theory_s": period, "T_measured_s": measured,
                "T_zero_crossings_s": crossing_period, "fit_damping_1_s": damping,
+               "T_first_mode_s": 2.0 * math.pi / mode_omega, "first_mode_damping_1_s": mode_damping,
+               "first_mode_amplitude_m": 0.5 * float(np.ptp(mode)),
                "periods_measured": max(len(crossings) - 1, 0), "amplitude_m": amplitudes,
                "amplitude_ratio_per_period": decay, "tank_amplitude_m": AMPLITUDE,
                "wall_correlation": float(np.corrcoef(left[sel], right[sel])[0, 1]),
@@ -176,7 +192,7 @@ def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None)
     result = CaseResult(case="sloshing_2d_period", metric="|T / T_1 - 1|", value=value, tolerance=TOLERANCE,
                         spacing=spacing, particles=sim.fluid_count, wall_time=out["wall"],
                         device=str(sim.model.device), details=details, figure=path,
-                        definition="Free sloshing after the tank's sideways oscillation: the mean interval between "
-                                   "upward zero crossings of the elevation at the left wall against "
+                        definition="Free sloshing after the tank's sideways oscillation: the period of a damped "
+                                   "sinusoid fitted to the elevation at the left wall against "
                                    "T_1 = 2 pi / sqrt(g k tanh(k d)), k = pi / L.")
     return tag_results([result], numerics)

@@ -11,13 +11,14 @@ height H = S 2 (cosh 2kd - 1) / (sinh 2kd + 2kd) = 0.982 S, with k from omega^2 
 the piston, T = 2 pi / omega.
 
 Measurement: the surface elevation eta at the probes x_p = x_0 + PROBE_DEPTHS d from the piston's face at rest x_0
-(eta = the fluid's column height, sum_i V_i K(x_i - x_p) with V_i = m_i / rho_i and K a Gaussian of width
-sigma = 1.5 dx that a wave of wavenumber k sees as exp(-(k sigma)^2 / 2), divided out; the column's mean before the
-waves arrive subtracted), sampled SAMPLES_PER_PERIOD times a period. Over the window WINDOW (in periods: after the
-start-up transient has passed the probes, before anything the far wall reflects comes back at sqrt(g d)) the
-elevation is fitted with a mean, the first and the second harmonic of omega; the first harmonic's height 2 |a_1|
-is the measured H, and the period of a sinusoid fitted to eta with its frequency free (``warpsph.validation.
-sloshing.damped_sinusoid``) is the measured period (the mean interval between upward zero crossings in details).
+(eta = the fluid's column height, sum_i V_i K(x_i - x_p) with V_i = m_i / rho_i and K a Gaussian of width sigma =
+1.5 dx that a wave of wavenumber k sees as exp(-(k sigma)^2 / 2), divided out; the resting column subtracted and its
+height, V0 / dx^2 of d, scaled to d: ``elevations``), sampled SAMPLES_PER_PERIOD times a period. Over the window
+WINDOW (in periods: after the start-up transient has passed the probes, before anything the far wall reflects comes
+back at sqrt(g d)) the elevation is fitted with a mean, the first and the second harmonic of omega; the first
+harmonic's height 2 |a_1| is the measured H, and the period of a sinusoid fitted to eta with its frequency free
+(``warpsph.validation.sloshing.damped_sinusoid``) is the measured period (the mean interval between upward zero
+crossings in details).
 
 Results, at the probe x_0 + 2 d (the first evanescent mode, k_1 d ~ 2.9, has decayed to under 1 % there):
 ``wavemaker_2d_height``: |H / H_theory - 1|, target HEIGHT_TOLERANCE = 10 %; ``wavemaker_2d_period``:
@@ -26,14 +27,13 @@ which is the numerical dissipation), the second harmonic, the wavenumber from th
 the probes against k.
 
 What was measured (CPU; docs/moving_boundaries.md#validation): the fluid next to the piston moves with the full
-stroke (its first column's amplitude 0.999 S/2 at d/10), the period is the piston's (0.25 % at d/10, 0.03 % at
-d/20), and the wave height falls along the tank: H / H_theory = 0.98, 0.88, 0.84, 0.78 at 1, 2, 3, 5 d from the
-piston at d/10 and 0.88, 0.90, 0.87, 0.77 at d/20. The loss is SPH's dissipation, set by the numerics: with the
-WCSPH defaults (alpha = 0.1, density diffusion delta = 0.1) it is 0.80 at 2 d and 0.63 at 5 d (d/10); delta = 0.1
-alone takes 0.05 off at 2 d; DFSPH gives 0.70. The case therefore runs with NUMERICS (alpha = 0.02, no density
-diffusion; a run's own numerics take precedence). The wavenumber from the probes' phases is 9.1-9.4 1/m against
-10 at both resolutions. Levels d / dx = 10, 20, 40, 80 (H / dx = 1 to 8); the literature's rule of thumb for waves
-that keep their height is H / dx >= 10 (a GPU level).
+stroke (its first column's amplitude 0.999 S/2 at d/10); with NUMERICS (h = 3 dx, alpha = 0.02, no density
+diffusion; a run's own numerics take precedence) H / H_theory = 0.95, 0.95, 0.97, 0.93 at 1, 2, 3, 5 d from the
+piston at d/10 and 0.98, 0.98, 0.95, 0.95 at d/20, the period the piston's to 0.3 %, the wavenumber from the probes'
+phases 9.9 and 9.8 1/m against 10. At the default h = 2 dx the kernel reaches only the 8 nearest lattice neighbours
+and the waves lose their height along the tank to particle noise (d/10: 1.01, 0.91, 0.87, 0.81; no better at d/20;
+docs/moving_boundaries.md#numerics-for-waves); the WCSPH defaults alpha = 0.1 and delta = 0.1 take 0.03 off at 2 d
+and 0.08 at 5 d (d/10, h = 3 dx); DFSPH gives 0.85 at 2 d. Levels d / dx = 10, 20, 40, 80 (H / dx = 1 to 8).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ WINDOW = (3.0, 6.0)  # periods: the fitted stretch of the record
 SAMPLES_PER_PERIOD = 20
 DIVISIONS = (10, 20, 40, 80)  # d / dx per level
 #: the numerics the case runs with unless a run passes its own (see the module docstring)
-NUMERICS = {"alpha": 0.02, "density_diffusion": 0.0}
+NUMERICS = {"alpha": 0.02, "density_diffusion": 0.0, "support_ratio": 3.0}
 #: the target on the wave height (the task's 10 %) and on the period
 HEIGHT_TOLERANCE = 0.10
 PERIOD_TOLERANCE = 0.02
@@ -89,6 +89,14 @@ def column_heights(positions: np.ndarray, volumes: np.ndarray, probes: np.ndarra
     height there (positions (N, dim) m, volumes (N,) m^dim)."""
     w = np.exp(-0.5 * ((positions[:, 0][None, :] - probes[:, None]) / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi))
     return w @ volumes
+
+
+def elevations(heights: np.ndarray, smoothing: float = 1.0, depth: float = DEPTH) -> np.ndarray:
+    """eta (m) from the column sums ``heights`` ((samples, probes), the first sample at rest): (heights - heights[0])
+    d / heights[0] / ``smoothing``. A particle counts V_i = m_i / rho_i ~ V0 = 1 / sum_lattice W in the sum, not
+    the dx^dim of lattice it fills (V0 / dx^2 = 0.964 at h = 2 dx, 0.995 at 3 dx in 2D), so the sum is the column's
+    height times that fraction: the resting column, of depth d, calibrates it."""
+    return (heights - heights[0]) * (depth / heights[0]) / smoothing
 
 
 def harmonics(times: np.ndarray, values: np.ndarray, omega: float) -> np.ndarray:
@@ -132,9 +140,10 @@ def simulate(spacing: float, device=None, **numerics) -> dict:
         heights.append(column_heights(x, volumes, probes, sigma))
     heights = np.array(heights)
     smoothing = math.exp(-0.5 * (k * sigma) ** 2)  # what the Gaussian leaves of a wave of wavenumber k
-    eta = (heights - heights[0]) / smoothing
+    eta = elevations(heights, smoothing)
+    column_scale = heights[0] / DEPTH
     return {"sim": sim, "wall": clock.elapsed, "times": np.array(times), "eta": eta, "probes": probes, "x0": x0,
-            "omega": omega, "k": k, "period": period}
+            "omega": omega, "k": k, "period": period, "column_scale": column_scale}
 
 
 def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None) -> list[CaseResult]:
