@@ -5,8 +5,9 @@ The piston, a wall 3 spacings thick from the floor to twice the water depth, mov
 staircase of obstacle boxes rising at ``slope`` above the still water, takes them apart. Linear theory puts the wave
 height at S 2 (cosh 2kd - 1) / (sinh 2kd + 2kd) (``warpsph.validation.wavemaker``). 2D by default, 3D with
 ``--set dim=3`` (the tank ``width`` deep). For waves that keep their height along the tank run with
-``--numerics alpha=0.02 density_diffusion=0`` and at least 20 particles per wave height (docs/moving_boundaries.md);
-the defaults finish 1 s on a 2-core CPU in well under two minutes.
+``--numerics support_ratio=3 alpha=0.02 density_diffusion=0`` (at the default h = 2 dx the lattice turns the waves'
+energy into particle noise: docs/moving_boundaries.md); the defaults finish 1 s on a 2-core CPU in well under two
+minutes.
 """
 
 import math
