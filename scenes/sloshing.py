@@ -3,9 +3,9 @@
 The whole tank (walls and water as one rigid body) moves as x = A sin(omega_1 t) (``warpsph.motion.Oscillation`` on
 ``add_tank``), omega_1^2 = g k tanh(k d) with k = pi / L, so each period adds to the wave. ``periods`` > 0 stops the
 shaking after that many periods and the water sloshes freely (``warpsph.validation.sloshing`` measures that
-period). 2D by default, 3D with ``--set dim=3``. For a period within 2.5 % of linear theory run with ``--numerics
-support_ratio=3`` (at the default h = 2 dx the waves decay into particle noise: docs/moving_boundaries.md). The
-defaults finish 1 s on a 2-core CPU in well under two minutes.
+period). 2D by default, 3D with ``--set dim=3``. The scene runs at h = 3 dx (``set_numerics(support_ratio=3)``: at
+the default h = 2 dx the waves decay into particle noise, docs/moving_boundaries.md), which puts the free period
+within 2.5 % of linear theory. 1 s takes about 5 s on a 2-core CPU in 2D.
 """
 
 import math
@@ -34,4 +34,5 @@ def make_scene(dim: int = 2, length: float = 0.4, depth: float = 0.1, width: flo
     else:
         scene.add_tank((0.0, 0.0, 0.0), (L, 2.5 * d, float(width)), motion=shake)
         scene.add_fluid_block((0.0, 0.0, 0.0), (L, d, float(width)))
+    scene.set_numerics(support_ratio=3.0)  # surface waves need h = 3 dx (docs/moving_boundaries.md)
     return scene

@@ -4,10 +4,10 @@ The piston, a wall 3 spacings thick from the floor to twice the water depth, mov
 (``warpsph.motion.Oscillation``) and makes waves of k d = ``kd`` (f from omega^2 = g k tanh(k d)); the beach, a
 staircase of obstacle boxes rising at ``slope`` above the still water, takes them apart. Linear theory puts the wave
 height at S 2 (cosh 2kd - 1) / (sinh 2kd + 2kd) (``warpsph.validation.wavemaker``). 2D by default, 3D with
-``--set dim=3`` (the tank ``width`` deep). For waves that keep their height along the tank run with
-``--numerics support_ratio=3 alpha=0.02 density_diffusion=0`` (at the default h = 2 dx the lattice turns the waves'
-energy into particle noise: docs/moving_boundaries.md); the defaults finish 1 s on a 2-core CPU in well under two
-minutes.
+``--set dim=3`` (the tank ``width`` deep). The scene runs at h = 3 dx (``set_numerics(support_ratio=3)``: at the
+default h = 2 dx the lattice turns the waves' energy into particle noise, docs/moving_boundaries.md); add
+``--numerics alpha=0.02 density_diffusion=0`` for waves that keep their height further along the tank. 1 s takes
+about 10 s on a 2-core CPU in 2D and 40 s in 3D.
 """
 
 import math
@@ -55,4 +55,5 @@ def make_scene(dim: int = 2, depth: float = 0.1, length: float = 2.0, width: flo
         scene.add_obstacle_box(lower(x0, 0.0), upper(x1, h))
         if d - h >= dx:  # water over the step
             scene.add_fluid_block(lower(x0, h), upper(x1, d))
+    scene.set_numerics(support_ratio=3.0)  # surface waves need h = 3 dx (docs/moving_boundaries.md)
     return scene

@@ -114,7 +114,9 @@ def _solids(scene, chunks) -> tuple[tuple, np.ndarray]:
 
 def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model, State]:
     """The ``Model`` and initial ``State`` of ``scene`` (a ``SceneDescription``) on ``device`` (None: Warp's current
-    device) with the solver ``solver`` and the numerics keywords ``numerics`` (``warpsph.Numerics``)."""
+    device) with the solver ``solver`` and the numerics keywords ``numerics`` (``warpsph.Numerics``; they override the
+    scene's own, ``SceneDescription.set_numerics``)."""
+    numerics = {**getattr(scene, "numerics", {}), **numerics}
     unknown = set(numerics) - set(Numerics.keywords())
     if unknown:
         raise ValueError(f"build: unknown keyword(s) {sorted(unknown)}; allowed: {sorted(Numerics.keywords())}")

@@ -24,6 +24,7 @@ from .geometry.surface import Surface, make_surface
 from .motion import Motion, check_motion
 from .motion import from_dict as motion_from_dict
 from .neighbours.periodic import AXIS_NAMES, parse_periodic
+from .options import Numerics
 
 
 def as_vec3(values) -> np.ndarray:
@@ -135,6 +136,20 @@ class SceneDescription:
         self.emitters: list[flow_emitters.Emitter] = []  # warpsph.flow: inflow ...
         self.sinks: list[flow_sinks.Sink] = []  # ... and outflow
         self.open_sides: tuple[str, ...] = ()  # the tank's faces without walls, e.g. ("x+",)
+        self.numerics: dict = {}  # the numerics keywords the scene is meant to run with (set_numerics)
+
+    # ---- numerics -------------------------------------------------------------------------------------------
+    def set_numerics(self, **keywords) -> "SceneDescription":
+        """The numerics this scene is meant to run with (``Scene.build`` keywords, ``warpsph.Numerics``), e.g.
+        ``support_ratio=3`` for surface waves (docs/moving_boundaries.md); ``build``'s own keywords and ``warpsph run
+        --numerics`` override them. Each call replaces the set; the values are checked now (ValueError naming the
+        keyword). Stored with the scene (``to_dict``)."""
+        unknown = sorted(set(keywords) - set(Numerics.keywords()))
+        if unknown:
+            raise ValueError(f"set_numerics: unknown keyword(s) {unknown}; allowed: {sorted(Numerics.keywords())}")
+        Numerics(**keywords).validated(self.dim)
+        self.numerics = dict(keywords)
+        return self
 
     # ---- geometry -------------------------------------------------------------------------------------------
     def add_tank(self, lower, upper, motion=None, open_sides=()) -> "SceneDescription":
@@ -406,6 +421,7 @@ class SceneDescription:
             "fluid_blocks": [{**box(b), "velocity": list(b.velocity)} for b in self.fluid_blocks],
             "obstacles": [solid(b) for b in self.obstacles], "periodic": list(self.periodic),
             **self._mesh_data(), **self._flow_data(),
+            **({"numerics": dict(self.numerics)} if self.numerics else {}),
         }
 
     def _mesh_data(self) -> dict:
@@ -457,4 +473,6 @@ class SceneDescription:
         for e in d.get("emitters", ()):
             scene.add_emitter(e["center"], e["normal"], e["size"], e["speed"], shape=e["shape"], start=e["start"],
                               stop=e["stop"])
+        if d.get("numerics"):
+            scene.set_numerics(**d["numerics"])
         return scene
