@@ -184,6 +184,9 @@ class DFSPHOptions:
     #: add the walls' hydrostatic pressure increment rho0 g . (x_b - x_i) to the mirrored wall pressure
     #: (warpsph.terms.wall_hydrostatic; docs/physics.md#dfsph)
     wall_hydrostatic_pressure: bool = False
+    #: hold particles below rest density at their density in the constant-density solve, so the free surface
+    #: carries its hydrostatic pressure (warpsph.terms.free_surface; docs/physics.md#dfsph)
+    free_surface_pressure: bool = False
     #: store each neighbour-list entry's kernel gradient for the Jacobi iterations; None: on the CPU with the list
     #: (docs/performance.md#dfsph)
     gradient_cache: bool | None = None
@@ -480,6 +483,7 @@ def _resolve_dfsph(o: DFSPHOptions) -> DFSPHOptions:
                         warm_start=check_bool("warm_start", o.warm_start), wall_pressure=o.wall_pressure,
                         wall_hydrostatic_pressure=check_bool("wall_hydrostatic_pressure",
                                                              o.wall_hydrostatic_pressure),
+                        free_surface_pressure=check_bool("free_surface_pressure", o.free_surface_pressure),
                         gradient_cache=o.gradient_cache)
 
 

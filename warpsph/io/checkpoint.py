@@ -326,6 +326,9 @@ def load(path, device, rebuild):
         # and before Numerics.wall_hydrostatic_pressure existed DFSPH's walls had none
         meta["numerics"].setdefault("wall_hydrostatic_pressure", False)
         numerics.setdefault("wall_hydrostatic_pressure", False)
+        # and before Numerics.free_surface_pressure existed DFSPH's deficient particles could be compressed to rho0
+        meta["numerics"].setdefault("free_surface_pressure", False)
+        numerics.setdefault("free_surface_pressure", False)
         # and before the size guard, the stability bounds and the clamp policy existed a run had no particle limit,
         # took any time-step factor and counted its clamps
         for name, old in (("max_particles", None), ("allow_unstable", True), ("clamp_policy", "count")):

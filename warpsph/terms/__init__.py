@@ -20,6 +20,7 @@ from .artificial_viscosity import ArtificialViscosity
 from .base import ALWAYS_FILLED, HOOK_NAMES, Term, TermContext, TermHooks, TermSetup
 from .cohesion import Cohesion
 from .density_diffusion import DensityDiffusion
+from .free_surface import FreeSurfacePressure
 from .surface_tension import SurfaceTension
 from .viscosity import Viscosity
 from .wall_hydrostatic import WallHydrostatic
@@ -27,11 +28,11 @@ from .wall_impact import WallImpact
 
 #: name -> term class, in folding order
 TERMS = {cls.name: cls for cls in (ArtificialViscosity, Viscosity, DensityDiffusion, WallImpact, WallHydrostatic,
-                                   SurfaceTension, Cohesion, Adhesion)}
+                                   SurfaceTension, Cohesion, Adhesion, FreeSurfacePressure)}
 
 __all__ = ["TERMS", "Term", "TermContext", "TermHooks", "TermSetup", "ALWAYS_FILLED", "ArtificialViscosity",
            "Viscosity", "DensityDiffusion", "WallImpact", "WallHydrostatic", "SurfaceTension",
-           "Cohesion", "Adhesion", "active_terms", "fold", "find", "reads"]
+           "Cohesion", "Adhesion", "FreeSurfacePressure", "active_terms", "fold", "find", "reads"]
 
 
 def active_terms(setup: TermSetup, registry: dict | None = None) -> tuple:
