@@ -2,7 +2,8 @@
 
 ``TERMS`` registers them in the order their hooks are folded into a pass (the order of their floating-point
 additions): artificial viscosity, physical viscosity, density diffusion, wall impact, the wall hydrostatic term, then
-the surface terms (surface tension by CSF; cohesion, Akinci et al. 2013's graphics-style surface tension; adhesion).
+the surface terms (surface tension by CSF; cohesion, Akinci et al. 2013's graphics-style surface tension; adhesion),
+then DFSPH's free-surface pressure.
 ``fold(terms, hook, kernel)`` composes the hooks of one kind of the terms of a ``SolverConfig`` into one ``wp.func``
 (None if no term has it), so a pass calls one function per pair whatever terms are on, and none of an off term's code
 is compiled.
