@@ -214,3 +214,33 @@ def test_too_many_particles_for_int32_are_refused_even_with_max_particles():
     scene.add_fluid_block((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))  # 1e12
     with pytest.raises(SceneTooLarge, match="int32"):
         scene.build(device="cpu", max_particles=10**13)
+
+
+def _tetrahedron(size=0.9, offset=0.05):
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) * size + offset
+    return vertices, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+def test_a_fluid_mesh_too_fine_to_address_is_refused_before_its_lattice_is_laid_out():
+    """add_fluid_mesh lays its lattice out when it is added, before build's guard: at 1e-5 m a 0.9 m mesh's box holds
+    7e14 sites, refused at once (SceneTooLarge, a ValueError) instead of testing them."""
+    import time
+
+    scene = ws.Scene(dim=3, spacing=1e-5)
+    scene.add_tank((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    start = time.process_time()
+    with pytest.raises(ws.SceneTooLarge, match="lattice sites at spacing 1e-05 m"):
+        scene.add_fluid_mesh(_tetrahedron())
+    assert time.process_time() - start < 5.0 and not scene.fluid_meshes
+
+
+def test_the_points_inside_a_mesh_are_bounded_by_the_memory_given():
+    from warpsph.geometry.queries import interior_points
+    from warpsph.geometry.surface import make_surface
+
+    surface = make_surface(_tetrahedron(), 3, None, None, 1.0, name="mesh")
+    points = interior_points(surface, 0.05, name="mesh")
+    assert len(points) > 100
+    assert len(interior_points(surface, 0.05, name="mesh", max_bytes=24 * len(points))) == len(points)
+    with pytest.raises(ws.SceneTooLarge, match="more than the host memory allows"):
+        interior_points(surface, 0.05, name="mesh", max_bytes=24 * len(points) - 1)

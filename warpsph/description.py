@@ -25,6 +25,7 @@ from .motion import Motion, check_motion
 from .motion import from_dict as motion_from_dict
 from .neighbours.periodic import AXIS_NAMES, parse_periodic
 from .options import Numerics
+from .resources import MAX_PARTICLE_INDEX, MEMORY_FRACTION, host_available_bytes
 
 
 def as_vec3(values) -> np.ndarray:
@@ -245,7 +246,9 @@ class SceneDescription:
         and not overlap obstacles or other fluid (docs/scenes.md#meshes)."""
         surface = make_surface(mesh, self.dim, position, rotation, scale, name="mesh")
         vel = (0.0,) * self.dim if velocity is None else check_vector("velocity", velocity, self.dim, "m/s")
-        points = interior_points(surface, self.spacing, name="mesh")
+        host = host_available_bytes()  # the lattice is laid out here, before build's size guard
+        points = interior_points(surface, self.spacing, name="mesh", max_sites=MAX_PARTICLE_INDEX,
+                                 max_bytes=None if host is None else MEMORY_FRACTION * host)
         if len(points) == 0:
             raise ValueError(f"add_fluid_mesh: the mesh (bounds [{surface.lower}, {surface.upper}]) holds no lattice "
                              f"point at spacing {self.spacing} m, so it holds no particle")

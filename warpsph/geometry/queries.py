@@ -11,10 +11,13 @@ surface's size rather than its distance from the origin.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import warp as wp
 
 from ..devices import resolve_device
+from ..errors import SceneTooLarge
 from .surface import Surface
 
 #: winding numbers beyond these mark a point enclosed twice (self-intersection) or inside out
@@ -174,14 +177,22 @@ def lattice_slabs(axes: list[np.ndarray], dim: int, chunk: int = CHUNK):
         yield pts
 
 
-def interior_points(surface: Surface, spacing: float, device=None, name: str = "mesh") -> np.ndarray:
+def interior_points(surface: Surface, spacing: float, device=None, name: str = "mesh",
+                    max_sites: int | None = None, max_bytes: float | None = None) -> np.ndarray:
     """The cell centres lower + (k + 1/2) dx of a lattice at ``spacing`` dx (m) over the surface's bounding box that
-    lie inside it, (N, 3) float64 m (a fluid mesh's particles, an obstacle's interior). ValueError naming ``name``
+    lie inside it, (N, 3) float64 m (a fluid mesh's particles, an obstacle's interior). ``SceneTooLarge`` (a
+    ValueError) if the box holds more than ``max_sites`` lattice sites, or the points inside would take more than
+    ``max_bytes`` (None: no bound). ValueError naming ``name``
     where a lattice point is enclosed twice (a self-intersecting surface or overlapping parts) or lies in a part
     wound inside out (winding numbers 2 and -1; ``SurfaceQuery.enclosure``)."""
     axes = lattice_points(surface.lower, surface.upper, spacing, surface.dim)
+    sites = math.prod(len(a) for a in axes)
+    if max_sites is not None and sites > max_sites:  # before a single point is tested or stored
+        raise SceneTooLarge(f"{name}: its bounding box holds {sites:,} lattice sites at spacing {spacing} m, more than "
+                            f"the {max_sites:,} particles a scene can address; use a larger spacing or a smaller mesh")
     query = SurfaceQuery(surface, device)
     inside = []
+    stored = 0
     for candidates in lattice_slabs(axes, surface.dim):
         _, enclosure = query.enclosure(candidates)
         bad = (enclosure == 2) | (enclosure == -1)
@@ -192,4 +203,9 @@ def interior_points(surface: Surface, spacing: float, device=None, name: str = "
                              f"{kind} (winding number {2 if kind == 'enclosed twice' else -1}); merge overlapping "
                              f"parts into one closed surface")
         inside.append(candidates[enclosure == 1])
+        stored += len(inside[-1])
+        if max_bytes is not None and stored * 24 > max_bytes:  # the (N, 3) float64 points
+            raise SceneTooLarge(f"{name}: at least {stored:,} lattice points inside it at spacing {spacing} m, "
+                                f"{stored * 24 / 2**30:.1f} GiB, more than the host memory allows "
+                                f"({max_bytes / 2**30:.1f} GiB); use a larger spacing or a smaller mesh")
     return np.concatenate(inside)
