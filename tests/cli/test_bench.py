@@ -33,6 +33,7 @@ def test_bench_cli_writes_results(tmp_path, capsys):
         assert r["example"] == "ran"
         assert r["ratio_substep_over_example"] == pytest.approx(r["substep_median_ms"] / r["example_total_ms"])
         assert r["ratio_mean_substep_over_example"] == pytest.approx(r["substep_mean_ms"] / r["example_total_ms"])
+        assert r["ratio_interleaved"] > 0  # substeps and example steps alternated: total over total
         # the same work as the example's three passes: with continuity density (the default) our density sum is
         # in the continuity pass, which is timed and counted
         assert r["density_method"] == "continuity" and r["continuity_ms"] > 0

@@ -400,6 +400,14 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
     row["example_total_ms"] = total
     row["ratio_substep_over_example"] = step["median_ms"] / total
     row["ratio_mean_substep_over_example"] = step["mean_ms"] / total  # a Verlet list's rebuild steps included
+    # one of ours, then one of the example's, repeated: both see the same load from other processes (a shared CPU's
+    # timings drift by tens of per cent between runs; neighbours in time do not). Total over total, so a Verlet
+    # list's rebuild steps count
+    ours, theirs = [], []
+    for _ in range(repeats):
+        ours += timer.times(sim.substep, 1)
+        theirs += timer.times(ex.all, 1)
+    row["ratio_interleaved"] = sum(ours) / sum(theirs)
     # the example's grid + density + accelerations against ours: grid + (summation density or the state equation)
     # + accelerations, plus the continuity pass where the density sum lives there (it also drifts the positions)
     if "accelerations_ms" in row:
@@ -419,6 +427,7 @@ COLUMNS = [("variant", "variant", "{}"), ("neighbour_list", "list", "{}"), ("flu
            ("continuity_ms", "continuity", "{:.3f}"),
            ("example_total_ms", "warp ex ms", "{:.3f}"), ("ratio_substep_over_example", "ratio", "{:.2f}"),
            ("ratio_mean_substep_over_example", "mean ratio", "{:.2f}"),
+           ("ratio_interleaved", "interleaved", "{:.2f}"),
            ("mean_fluid_neighbours", "nbrs", "{:.1f}"), ("mean_wall_neighbours", "wall nbrs", "{:.1f}"),
            ("bytes_per_fluid_particle", "B/particle", "{:.0f}")]
 
