@@ -250,3 +250,13 @@ def test_a_reordering_rebuilds_the_verlet_list():
     sim._reorder()
     sim.substep()
     assert int(nl.builds.numpy()[0]) == builds + 1
+
+
+def test_a_given_capacity_grows_the_verlet_lists_skin_list_too():
+    """neighbour_capacity (the slots within h, which the overflow message tells users to raise) also sizes the skin
+    list of a Verlet list, by the volume ratio (1 + skin)^dim; without it both take their defaults."""
+    scene = dam_break_scene(600, "default")
+    listed = scene.build(device="cpu", neighbour_skin=0.1, neighbour_capacity=100).solver.neighbours
+    assert listed.capacity == 100 and listed.skin_capacity == 136  # 100 x 1.1^3 = 133.1, in fours
+    default = scene.build(device="cpu", neighbour_skin=0.1).solver.neighbours
+    assert default.skin_capacity == default_capacity(2.0 * 1.1, 3)

@@ -41,6 +41,15 @@ from .periodic import PeriodicImages, image_count, image_shift
 CAPACITY_FACTOR = 1.5
 
 
+def skin_capacity(neighbour_capacity: int | None, support_ratio: float, skin: float, dim: int) -> int:
+    """Slots per particle of a Verlet list's skin list (pairs within (1 + ``skin``) h): ``default_capacity`` of that
+    radius, or a given ``neighbour_capacity`` (the list within h) grown by the volume ratio (1 + skin)^dim, so that
+    raising neighbour_capacity makes room in both lists."""
+    if neighbour_capacity:
+        return int(4 * math.ceil(neighbour_capacity * (1.0 + skin) ** dim / 4.0))
+    return default_capacity(support_ratio * (1.0 + skin), dim)
+
+
 def default_capacity(support_ratio: float, dim: int) -> int:
     """Slots per particle: ``CAPACITY_FACTOR`` x the volume of a ball of radius h in units of dx^dim (h/dx =
     ``support_ratio``), rounded up to a multiple of 4."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .engine import make_neighbours
 from .grid import NeighbourGrid
-from .neighbour_list import NeighbourList, default_capacity
+from .neighbour_list import NeighbourList, default_capacity, skin_capacity
 
 
 class NeighbourSearch:
@@ -24,8 +24,11 @@ class NeighbourSearch:
         if cfg.neighbour_list:
             n = model.numerics
             capacity = n.neighbour_capacity or default_capacity(model.support_radius / model.spacing, model.dim)
+            ratio = model.support_radius / model.spacing
             self.neighbour_list = NeighbourList(cfg, particle_count, capacity, model,
-                                                skin=n.neighbour_skin * model.support_radius)
+                                                skin=n.neighbour_skin * model.support_radius,
+                                                skin_capacity=skin_capacity(n.neighbour_capacity, ratio,
+                                                                            n.neighbour_skin, model.dim))
         self.loop_args = make_neighbours(self.grid.id, model, self.neighbour_list)
         self._walls_move = model.moving is not None
 
