@@ -221,17 +221,20 @@ def _tetrahedron(size=0.9, offset=0.05):
     return vertices, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 
 
-def test_a_fluid_mesh_too_fine_to_address_is_refused_before_its_lattice_is_laid_out():
+def test_a_fluid_mesh_too_fine_to_address_is_refused_before_its_lattice_is_laid_out(monkeypatch):
     """add_fluid_mesh lays its lattice out when it is added, before build's guard: at 1e-5 m a 0.9 m mesh's box holds
-    7e14 sites, refused at once (SceneTooLarge, a ValueError) instead of testing them."""
-    import time
+    7e14 sites, refused (SceneTooLarge, a ValueError) before a single one is tested against the mesh."""
+    from warpsph.geometry import queries
 
+    def no_query(*args, **kwargs):
+        raise AssertionError("the lattice was tested against the mesh")
+
+    monkeypatch.setattr(queries, "SurfaceQuery", no_query)
     scene = ws.Scene(dim=3, spacing=1e-5)
     scene.add_tank((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
-    start = time.process_time()
     with pytest.raises(ws.SceneTooLarge, match="lattice sites at spacing 1e-05 m"):
         scene.add_fluid_mesh(_tetrahedron())
-    assert time.process_time() - start < 5.0 and not scene.fluid_meshes
+    assert not scene.fluid_meshes
 
 
 def test_the_points_inside_a_mesh_are_bounded_by_the_memory_given():
