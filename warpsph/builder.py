@@ -116,7 +116,7 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
     """The ``Model`` and initial ``State`` of ``scene`` (a ``SceneDescription``) on ``device`` (None: Warp's current
     device) with the solver ``solver`` and the numerics keywords ``numerics`` (``warpsph.Numerics``; they override the
     scene's own, ``SceneDescription.set_numerics``)."""
-    numerics = {**getattr(scene, "numerics", {}), **numerics}
+    numerics = {**scene.numerics, **numerics}
     unknown = set(numerics) - set(Numerics.keywords())
     if unknown:
         raise ValueError(f"build: unknown keyword(s) {sorted(unknown)}; allowed: {sorted(Numerics.keywords())}")

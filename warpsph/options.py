@@ -221,7 +221,7 @@ class NeighbourOptions:
     #: list slots per particle (fluid and wall together); None: 1.5 x the lattice sites in a ball of radius h
     neighbour_capacity: int | None = None
     #: Verlet skin as a fraction of h, in [0, 1]; 0: the list is found anew every substep; None: by device and
-    #: size (``default_neighbour_skin``)
+    #: whether solids move (``default_neighbour_skin``)
     neighbour_skin: float | None = None
 
 

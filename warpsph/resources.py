@@ -37,7 +37,7 @@ from .devices import resolve_device
 from .errors import SceneTooLarge
 from .flow.setup import fluid_capacity
 from .neighbours.grid import MAX_CELLS
-from .neighbours.neighbour_list import default_capacity, skin_capacity
+from .neighbours.neighbour_list import default_capacity, skin_list_capacity
 from .options import Numerics
 from .sph.smoothing_kernels import lattice_kernel_sum
 
@@ -212,7 +212,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
         dev[f"neighbour list (neighbour_capacity = {capacity} slots per particle)"] = (
             4 * capacity * n + 20 * n + (12 * nb if nb else 0) + cells)
         if numerics.neighbour_skin:  # None (unresolved, no device): no skin list
-            skin = skin_capacity(numerics.neighbour_capacity, ratio, numerics.neighbour_skin, dim)
+            skin = skin_list_capacity(numerics.neighbour_capacity, ratio, numerics.neighbour_skin, dim)
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n
     if numerics.solver == "dfsph":
         dev["solver scratch"] = 32 * n + 40 * nb

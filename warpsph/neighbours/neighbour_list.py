@@ -41,7 +41,7 @@ from .periodic import PeriodicImages, image_count, image_shift
 CAPACITY_FACTOR = 1.5
 
 
-def skin_capacity(neighbour_capacity: int | None, support_ratio: float, skin: float, dim: int) -> int:
+def skin_list_capacity(neighbour_capacity: int | None, support_ratio: float, skin: float, dim: int) -> int:
     """Slots per particle of a Verlet list's skin list (pairs within (1 + ``skin``) h): ``default_capacity`` of that
     radius, or a given ``neighbour_capacity`` (the list within h) grown by the volume ratio (1 + skin)^dim, so that
     raising neighbour_capacity makes room in both lists."""
@@ -486,8 +486,8 @@ class NeighbourList:
         self._no_reference = wp.zeros(0, dtype=wp.vec3, device=device)
         self.skin_capacity = 0
         if self.skin > 0.0:
-            ratio = (self.support_radius + self.skin) / model.spacing
-            self.skin_capacity = int(skin_capacity or default_capacity(ratio, model.dim))
+            self.skin_capacity = int(skin_capacity or skin_list_capacity(
+                None, self.support_radius / model.spacing, self.skin / self.support_radius, model.dim))
             self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts = _list_arrays(
                 self.skin_capacity, particle_count, device)
             self.reference_positions = wp.full(particle_count, wp.vec3(1.0e30), dtype=wp.vec3, device=device)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .engine import make_neighbours
 from .grid import NeighbourGrid
-from .neighbour_list import NeighbourList, default_capacity, skin_capacity
+from .neighbour_list import NeighbourList, default_capacity, skin_list_capacity
 
 
 class NeighbourSearch:
@@ -23,12 +23,12 @@ class NeighbourSearch:
         self.neighbour_list = None
         if cfg.neighbour_list:
             n = model.numerics
-            capacity = n.neighbour_capacity or default_capacity(model.support_radius / model.spacing, model.dim)
             ratio = model.support_radius / model.spacing
+            capacity = n.neighbour_capacity or default_capacity(ratio, model.dim)
             self.neighbour_list = NeighbourList(cfg, particle_count, capacity, model,
                                                 skin=n.neighbour_skin * model.support_radius,
-                                                skin_capacity=skin_capacity(n.neighbour_capacity, ratio,
-                                                                            n.neighbour_skin, model.dim))
+                                                skin_capacity=skin_list_capacity(n.neighbour_capacity, ratio,
+                                                                                 n.neighbour_skin, model.dim))
         self.loop_args = make_neighbours(self.grid.id, model, self.neighbour_list)
         self._walls_move = model.moving is not None
 
