@@ -32,6 +32,10 @@ class Solver:
             steps the first N of them (``set_particle_count``)
         external_accelerations: wp.array(vec3, (N,)) in m/s^2 added to every particle each step, or empty (off)
         clamp_count: wp.array(int32, (1,)), particles moved by the safety clamp since the start
+        exchange: None, or the ghost exchange of a distributed run (``warpsph.distributed.exchange.GhostExchange``):
+            it refreshes the ghosts' values between the passes that read them, reduces the time step's maxima over
+            the owned particles of every process and DFSPH's residual likewise (docs/distributed.md); None launches
+            nothing extra
     """
 
     #: the name ``Scene.build(solver=...)`` selects it by
@@ -51,6 +55,12 @@ class Solver:
         self.external_accelerations = wp.zeros(0, dtype=wp.vec3, device=device)
         self.clamp_count = wp.zeros(1, dtype=wp.int32, device=device)
         self._launches = LaunchReplays(device)  # the step's launches, replayed from records on the CPU
+        self.exchange = None
+
+    def _owned_count(self, state) -> int:
+        """The particles of ``state`` (local slots [0, count)) that count in sums over the fluid: all of them, or
+        in a distributed run the ones this process owns (the others are ghosts, copies of other processes' ones)."""
+        return state.particle_count if self.exchange is None else self.exchange.owned_count
 
     # ---- what a step needs and leaves ------------------------------------------------------------------------
     def step(self, state_in, state_out, dt, clock=None) -> None:

@@ -291,6 +291,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         gradients: wp.array2d(dtype=wp.vec3),  # grad W_ij per list entry (gradient cache), 1/m^(dim+1), or (0, 0)
         coefficients: CoefficientArrays,  # read by the terms' predicted-density hooks
         c0: float,  # m/s, the reference speed
+        counted: int,  # particles i < counted add to the residual: all (N), or a distributed run's owned ones
     ):
         i = thread_particle(nb, wp.tid())
         x_i = positions[i]
@@ -326,7 +327,8 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         stiffness[i] = k_i
         eta = residual_threshold(tolerance, step, wp.static(int(divergence)))  # the divergence pass's dt is dt_prev
         steps = wp.min(error / eta, cap) * RESIDUAL_STEPS_PER_THRESHOLD
-        wp.atomic_add(residual_parts, wp.tid() % RESIDUAL_PARTS, wp.int64(steps + 0.5))
+        if i < counted:
+            wp.atomic_add(residual_parts, wp.tid() % RESIDUAL_PARTS, wp.int64(steps + 0.5))
 
     return source_pass
 

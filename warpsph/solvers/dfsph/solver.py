@@ -285,6 +285,8 @@ class DFSPHSolver(Solver):
                               [self.search.loop_args, state.positions, state.masses, self.walls, m.gradient_scale,
                                m.rest_density, self.wall_factor, state.densities, self.factors, self.neighbour_counts,
                                self.gradients])
+        if self.exchange is not None:  # the ghosts' summation density, from their owners
+            self.exchange.ghosts(state.densities)
 
     def _solve(self, state: State, velocities: wp.array, divergence: bool, dt_array: wp.array,
                step_dt: wp.array | None = None) -> None:
@@ -293,6 +295,11 @@ class DFSPHSolver(Solver):
         m = self.model
         n = self.numerics
         N = state.particle_count
+        exchange = self.exchange
+        # in a distributed run the residual is the owned particles' summed over every process, its mean over all
+        # of them (one stop decision for all)
+        count, cap = (N, self._residual_cap) if exchange is None else (exchange.global_count,
+                                                                      residual_cap(exchange.global_count))
         iterations = self._iterations
         if divergence:
             kernel, totals, last = self._divergence_source_kernel, self.divergence_totals, self.divergence_iterations
@@ -311,11 +318,11 @@ class DFSPHSolver(Solver):
         nb = self.search.loop_args
         source_inputs = [nb, state.positions, velocities, state.masses, state.densities, self.factors,
                          self.neighbour_counts, self.min_neighbours, self.walls, m.gradient_scale, m.rest_density,
-                         dt_source, self._active, self.stiffness, self._residual_parts, tolerance, self._residual_cap,
-                         self.gradients, m.coefficients.device_struct, m.speed_of_sound]
+                         dt_source, self._active, self.stiffness, self._residual_parts, tolerance, cap,
+                         self.gradients, m.coefficients.device_struct, m.speed_of_sound, self._owned_count(state)]
         correction_inputs = [nb, state.positions, state.masses, self.stiffness, self.walls, m.gradient_scale,
                              m.rest_density, self.wall_factor, velocities, totals, self.gradients]
-        condition_inputs = [[self._residual_parts, N, tolerance, self._dt_previous, per_time, increment, lo, hi,
+        condition_inputs = [[self._residual_parts, count, tolerance, self._dt_previous, per_time, increment, lo, hi,
                              self._active, iterations, error, self._keep_going, last, total, most]
                             for increment in (0, 1)]
         # on the CPU the loop body's launches are replayed from records (warpsph.launches): it runs from Python at
@@ -324,12 +331,26 @@ class DFSPHSolver(Solver):
         source = launches.command(kernel, N, source_inputs)
         correct = launches.command(self._correction_kernel, N, correction_inputs)
         conditions = [launches.command(solver_condition, 1, inputs) for inputs in condition_inputs]
+        mark = source  # the warm start's marking pass: its k_i are read only by the particle's own warm start
+        if exchange is not None:  # each pass's ghost values from their owners, the residual summed over all
+            local_source, local_correct = source, correct
+
+            def source():
+                local_source()
+                exchange.ghosts(self.stiffness)
+                exchange.residual(self._residual_parts)
+
+            def correct():
+                local_correct()
+                exchange.ghosts(velocities)
 
         if n.warm_start:  # the warm-start pass resets the counters (the marking pass adds to the residual sum)
-            source()  # k_i > 0 marks the compressed particles the warm start acts on
+            mark()  # k_i > 0 marks the compressed particles the warm start acts on
             launches.launch(warm_start_stiffness, N,
                             [self.stiffness, totals, WARM_START_FRACTION, warm_dt, self._dt_previous, self._active,
                              self.neighbour_counts, self.min_neighbours, self._residual_parts, iterations])
+            if exchange is not None:
+                exchange.ghosts(self.stiffness)
             correct()
         else:
             iterations.zero_()
@@ -408,6 +429,8 @@ class DFSPHSolver(Solver):
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
                 m.moving.add_speeds(self.max_speed)
+            if self.exchange is not None:  # one time step for every process: the maxima over all owned particles
+                self.exchange.maxima(self.max_speed, self.max_acceleration, velocities, self.accelerations)
             self._launches.launch(self._time_step_kernel, 1,
                                   [self.max_speed, self.max_acceleration, m.spacing, m.smoothing_length,
                                    c.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor, n.max_dt,
@@ -415,6 +438,8 @@ class DFSPHSolver(Solver):
                                    self._solve_dt])
         # 7: predicted velocity
         self._launches.launch(predict_velocity, N, [velocities, self.accelerations, dt_array])
+        if self.exchange is not None:  # the ghosts' v*, which the density solve reads
+            self.exchange.ghosts(velocities)
         # 8: constant density, over the incompressible step (phase 6's horizon: CFL, force criterion, max_dt; not
         # the viscous criterion, not the clipping to the frame's end). A step shortened to hit a frame's end
         # (possibly to microseconds) would otherwise remove the whole compression in that short time, with a

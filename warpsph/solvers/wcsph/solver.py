@@ -185,6 +185,8 @@ class WCSPHSolver(Solver):
         self._launches.launch(self._density_kernel, state.particle_count,
                               [s.search.loop_args, state.positions, state.masses, s.walls, m.rest_density,
                                m.coefficients.stiffness, state.densities, state.pressures])
+        if self.exchange is not None:  # the ghosts' summation density and pressure, from their owners
+            self.exchange.ghosts(state.densities, state.pressures)
 
     def compute_accelerations(self, state: State, scratch: StepScratch | None = None) -> None:
         """Phase 3 on ``state`` (after ``compute_density`` with the same scratch): fills ``scratch.accelerations``
@@ -245,6 +247,8 @@ class WCSPHSolver(Solver):
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
                 m.moving.add_speeds(s.max_speed)
+            if self.exchange is not None:  # one time step for every process: the maxima over all owned particles
+                self.exchange.maxima(s.max_speed, s.max_acceleration, state_in.velocities, s.accelerations)
             n = m.numerics
             self._launches.launch(self._time_step_kernel, 1,
                                   [s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
@@ -263,6 +267,8 @@ class WCSPHSolver(Solver):
                               [state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
                                dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
                                state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry])
+        if self.exchange is not None and self._continuity_kernel is not None:  # the ghosts' v_{n+1}, which the
+            self.exchange.ghosts(state_out.velocities)  # continuity pass reads
         self.continuity_pass(state_in, state_out, dt_array, s)
         if m.moving is not None and clock is None:
             self._launches.launch(advance_time, 1, [self.motion_time, dt_array], taped=False)
