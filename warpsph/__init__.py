@@ -6,6 +6,7 @@ Public API (docs/API.md): everything else may change.
 from . import motion
 from .control import Clock, Coefficients
 from .diagnostics.forces import ObstacleForce
+from .distributed import DistributedSimulation
 from .errors import CheckpointError, SceneTooLarge, SimulationDiverged
 from .flow.runtime import ParticleFlow
 from .geometry.mesh_files import read_mesh, write_mesh
@@ -31,4 +32,4 @@ __all__ = ["Scene", "Simulation", "Model", "State", "Coefficients", "WCSPHSolver
            "neighbour_functions", "NeighbourFunctions", "periodic_image_shifts", "__version__",
            "CacheWriteError", "SurfaceMesh", "UsdCacheWriter", "reconstruct_surface", "SurfaceOptions",
            "SurfaceReconstructor", "preview_cache", "read_mesh", "write_mesh", "SceneTooLarge", "MemoryEstimate",
-           "estimate_memory", "motion", "ObstacleForce", "ParticleFlow"]
+           "estimate_memory", "motion", "ObstacleForce", "ParticleFlow", "DistributedSimulation"]

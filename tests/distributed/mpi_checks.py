@@ -17,11 +17,11 @@ import warp as wp
 wp.config.quiet = True
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 
-import cases  # noqa: E402
-from mpi4py import MPI  # noqa: E402
+import cases
+from mpi4py import MPI
 
-import warpsph as ws  # noqa: E402
-from warpsph.distributed import DistributedSimulation  # noqa: E402
+import warpsph as ws
+from warpsph.distributed import DistributedSimulation
 
 world = MPI.COMM_WORLD
 references = np.load(sys.argv[1])
@@ -90,6 +90,11 @@ for solver in cases.SOLVERS:
     row["substeps.continued"] = continued[2]
     row["speed"] = float(np.linalg.norm(continued[1], axis=1).max())
     results["checkpoint"][solver] = row
+
+# frames gathered to rank 0, which writes one USD cache
+d = DistributedSimulation(cases.dam_break_2d(), device="cpu", comm=world)
+summary = d.run(duration=0.01, fps=200.0, out=scratch / "run.usda", attributes=("density",), progress=False)
+results["run"] = {"frames": summary["frames"], "particles": summary["particles"], "positions": d.positions().tolist()}
 
 if world.Get_rank() == 0:
     results_path.write_text(json.dumps(results, indent=1))

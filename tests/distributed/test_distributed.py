@@ -24,7 +24,7 @@ import pytest
 HERE = pathlib.Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
-import cases  # noqa: E402
+import cases
 
 MPIEXEC = shutil.which("mpiexec", path=str(pathlib.Path(sys.executable).parent) + os.pathsep + os.environ["PATH"])
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("mpi4py") is None or MPIEXEC is None,
@@ -61,10 +61,11 @@ def results(tmp_path_factory):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     command = [MPIEXEC, "-n", "4", sys.executable, str(HERE / "mpi_checks.py"), str(tmp / "references.npz"),
                str(tmp / "results.json"), str(tmp)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=240, env=env)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=240, env=env, check=False)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     out = json.loads((tmp / "results.json").read_text())
     out["spread"] = spread
+    out["cache"] = str(tmp / "run.usda")
     return out
 
 
@@ -108,3 +109,29 @@ def test_checkpoint_of_two_ranks_resumes_on_one_and_four(results, solver):
         assert row[f"substeps.{ranks}"] == row["substeps.continued"]
         assert row[f"dx.{ranks}"] <= max(4.0 * spread_x, 4.0 * ulp(DOMAIN_LENGTH["dam_break_2d"])), row
         assert row[f"dv.{ranks}"] <= max(4.0 * spread_v, 4.0 * ulp(row["speed"])), row
+
+
+def test_rank_zero_writes_one_instancer_with_every_particle(results):
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(results["cache"])
+    instancers = [p for p in stage.Traverse() if p.IsA(UsdGeom.PointInstancer)]
+    assert len(instancers) == 1
+    frames = results["run"]["frames"]
+    assert frames == 3
+    last = stage.GetEndTimeCode()
+    points = np.array(UsdGeom.PointInstancer(instancers[0]).GetPositionsAttr().Get(last))
+    final = np.array(results["run"]["positions"])
+    assert points.shape[0] == results["run"]["particles"] == len(final)
+    np.testing.assert_allclose(points[:, :2], final, atol=1e-6)
+
+
+def test_cli_run_under_mpiexec_is_distributed(tmp_path):
+    scene = HERE.parent.parent / "scenes" / "dam_break.py"
+    command = [MPIEXEC, "-n", "2", sys.executable, "-m", "warpsph", "run", str(scene), "--set", "dim=2",
+               "spacing=0.01", "--duration", "0.01", "--fps", "100", "--out", str(tmp_path / "cli.usdc"),
+               "--device", "cpu", "--quiet"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.count("summary") == 1  # rank 0 alone reports
+    assert "ranks: 2" in done.stdout and (tmp_path / "cli.usdc").is_file()

@@ -56,5 +56,24 @@ def cmd_info(args) -> int:
         lines.append(desc)
     if wp.get_cuda_device_count() == 0:
         lines.append("  (no CUDA device: simulations run on the CPU)")
+    lines += _mpi_lines(wp)
     print("\n".join(lines))
     return 0
+
+
+def _mpi_lines(wp) -> list:
+    """mpi4py's version and, under an MPI launcher, this rank, the world's size and the device ``--device cuda``
+    gives this rank (docs/distributed.md). mpi4py is imported only under a launcher."""
+    from ..distributed import comm
+
+    dist = _version("mpi4py")
+    lines = [f"mpi4py   {dist}" if dist else "mpi4py   not installed (pip install warpsph[mpi] for distributed runs)"]
+    if not comm.launched_by_mpi() or not dist:
+        return lines
+    world = comm.world()
+    rank, size = world.Get_rank(), world.Get_size()
+    gpus = wp.get_cuda_device_count()
+    device = f"cuda:{comm.local_rank(world) % gpus}" if gpus else "cpu"
+    lines.append(f"mpi      rank {rank} of {size} (rank {comm.local_rank(world)} on this node), --device cuda -> "
+                 f"{device}; {comm.mpi().Get_library_version().splitlines()[0].strip()}")
+    return lines

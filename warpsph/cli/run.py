@@ -102,6 +102,9 @@ def cmd_run(args) -> int:
     check_numerics_names(numerics)
     module = load_scene_module(args.scene)
     scene = make_scene_from(module, params, args.scene)
+    world = _mpi_world()
+    if world is not None:  # started by mpiexec with several ranks: one scene over all of them
+        return _run_distributed(args, world, scene, numerics, duration, fps, out, attributes)
     try:
         sim = scene.build(device=device, **numerics)
     except ValueError as e:
@@ -118,4 +121,46 @@ def cmd_run(args) -> int:
                       surface_out=args.surface_out)
     print(f"{PROG}: summary")
     print(format_summary(summary))
+    return 0
+
+
+def _mpi_world():
+    """MPI's world communicator where ``warpsph run`` was started by an MPI launcher with more than one rank, else
+    None (nothing is imported unless a launcher's variables are set)."""
+    from ..distributed import comm
+
+    if not comm.launched_by_mpi():
+        return None
+    try:
+        world = comm.world()
+    except ImportError as e:
+        raise CliError(str(e)) from None
+    return world if world.Get_size() > 1 else None
+
+
+def _run_distributed(args, world, scene, numerics, duration, fps, out, attributes) -> int:
+    """``warpsph run`` under ``mpiexec -n K`` (K > 1): a ``DistributedSimulation`` (docs/distributed.md); rank 0
+    writes the cache and prints the summary."""
+    from ..distributed import DistributedSimulation
+
+    if args.surface:
+        raise CliError("--surface: not supported in a distributed run (mpiexec with several ranks); run the scene in "
+                       "one process")
+    solver = numerics.pop("solver", "wcsph")
+    try:
+        sim = DistributedSimulation(scene, device=args.device, solver=solver, comm=world, **numerics)
+    except ValueError as e:
+        raise CliError(str(e)) from None
+    rank0 = world.Get_rank() == 0
+    if rank0 and not args.quiet:
+        print(f"{PROG}: {args.scene}: {sim.fluid_count} particles over {sim.ranks} ranks (slabs along "
+              f"{'xyz'[sim.axis]}) on {sim.device} (rank 0); {duration:g} s at {fps:g} fps -> "
+              f"{out if out is not None else 'no output'}", file=sys.stderr)
+    summary = sim.run(duration=duration, fps=fps, out=out, attributes=attributes, progress=rank0 and not args.quiet,
+                      usd_mode=args.usd_mode, particles=args.particles)
+    if rank0:
+        print(f"{PROG}: summary")
+        print(format_summary(summary))
+        print(f"  ranks: {summary['ranks']} (migrations from rank 0: {summary['migrated']}, rebalances "
+              f"{summary['rebalances']})")
     return 0

@@ -445,7 +445,7 @@ class DistributedSimulation:
                     up_axis=Simulation._up_axis(proxy), colliders=Simulation._colliders(proxy, _usd),
                     attributes=attributes, mode=usd_mode, expected_frames=n_frames + 1,
                     expected_particles=self.global_count, dim=self.dim, particles=particles)
-            except Exception as e:  # every rank stops, not only the writer's
+            except Exception as e:  # noqa: BLE001 (any failure there must reach every rank, or they wait forever)
                 error = e
         error = self.comm.bcast(error if error is None or self.rank == 0 else None, root=0)
         if error is not None:
@@ -501,7 +501,7 @@ class DistributedSimulation:
                     extra["speed"] = np.linalg.norm(values["velocities"], axis=1).astype(np.float32)
                 writer.write_frame(frame, values["positions"], values["velocities"],
                                    values["ids"].astype(np.int64), extra)
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 (reported to every rank: the others would wait forever)
                 error = e
         error = self.comm.bcast(error, root=0)
         if error is not None:
@@ -555,7 +555,7 @@ class DistributedSimulation:
         return path
 
     @classmethod
-    def load(cls, path, device=None, *, comm=None, rebalance_every: int | None = None) -> "DistributedSimulation":
+    def load(cls, path, device=None, *, comm=None, rebalance_every: int | None = None) -> DistributedSimulation:
         """Resumes the checkpoint folder ``path`` (``save``) on this communicator's ranks, however many they are
         (its particles are split into new slabs at their count quantiles). Collective. Raises
         ``warpsph.CheckpointError`` for a missing or inconsistent folder."""
