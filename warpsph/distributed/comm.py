@@ -63,26 +63,24 @@ def rank_device(device, comm):
     return resolve_device(device)
 
 
-def allreduce_max(comm, values):
-    """Elementwise maximum over the ranks of a float numpy array (returned as a new array)."""
+def _allreduce(comm, values, op_name: str):
+    """``values`` (a numpy array) reduced elementwise over the ranks by MPI's ``op_name`` (a new array)."""
     import numpy as np
 
-    MPI = mpi()
     send = np.ascontiguousarray(values)
     out = np.empty_like(send)
-    comm.Allreduce(send, out, op=MPI.MAX)
+    comm.Allreduce(send, out, op=getattr(mpi(), op_name))
     return out
+
+
+def allreduce_max(comm, values):
+    """Elementwise maximum over the ranks of a float numpy array (returned as a new array)."""
+    return _allreduce(comm, values, "MAX")
 
 
 def allreduce_sum(comm, values):
     """Elementwise sum over the ranks of a numpy array (int64 sums are exact in any order)."""
-    import numpy as np
-
-    MPI = mpi()
-    send = np.ascontiguousarray(values)
-    out = np.empty_like(send)
-    comm.Allreduce(send, out, op=MPI.SUM)
-    return out
+    return _allreduce(comm, values, "SUM")
 
 
 def alltoallv_rows(comm, rows, counts, received_counts=None):
