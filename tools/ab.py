@@ -1,7 +1,8 @@
 """Interleaved A/B timing of full substeps: two dam breaks of about N fluid particles (the bench's scene,
 ``warpsph.cli.bench.dam_break_scene``) built with different Scene.build keywords, their substeps alternated
 (ABBA...) so that both see the same machine load. Prints the median and the minimum per substep of each (the
-minimum resists load from other processes better) and their ratio.
+minimum resists load from other processes better) and their ratio. ``--cpu-clock wall`` for runs that split passes
+over several host threads (``cpu_threads``): the thread clock sees only the calling thread's share.
 
     python tools/ab.py --n 1e5 --a reorder_every=0 --b reorder_every=10 [--shuffle] [--device cuda]
     python tools/ab.py --n 1e6 --device cuda --block-dims 128 256      # threads per block of every launch
@@ -33,6 +34,9 @@ def main():
                     help="simulated seconds to run before timing (a developed flow: e.g. 0.1 for the dam break)")
     ap.add_argument("--a", nargs="*", default=[])
     ap.add_argument("--b", nargs="*", default=[])
+    ap.add_argument("--cpu-clock", choices=("thread", "wall"), default="thread",
+                    help="the CPU's clock: the calling thread's CPU time (resists load from other processes) or "
+                         "the wall clock (what a run split over several threads, Numerics.cpu_threads, needs)")
     ap.add_argument("--block-dims", type=int, nargs=2, default=None, metavar=("A", "B"),
                     help="CUDA threads per block of the solvers' launches for A and for B (warpsph.launches."
                          "CUDA_BLOCK_DIM; default: Warp's 256 for both)")
@@ -51,7 +55,7 @@ def main():
         if args.advance > 0.0:
             sim.advance(args.advance)
         sims.append(sim)
-    timer = DeviceTimer(sims[0].model.device, cpu_clock="thread")
+    timer = DeviceTimer(sims[0].model.device, cpu_clock=args.cpu_clock)
     ts = [[], []]
     block_dims = args.block_dims or (None, None)
     for r in range(args.repeats):

@@ -13,15 +13,29 @@ kind of argument is not replayed. A replay
 therefore runs exactly the launch ``wp.launch`` would. On CUDA, under a ``wp.Tape`` (a replay
 is not taped; launches kept off tapes replay there too) it is plain ``wp.launch``: CUDA substeps run as captured
 graphs (``Simulation.frame_graphs``), where launch overhead is paid once per capture.
+
+Split launches on the CPU: Warp runs a CPU launch as one loop on the calling thread, and its call into the compiled
+kernel releases the GIL. ``launch(..., split=Split(...))`` with ``threads > 1`` cuts the launch's threads into
+contiguous ranges [first, first + count), one per host thread of a pool, each a replayed record of its own, and
+returns once all have run (the next pass reads this one's outputs). The kernel learns its range's first thread from
+the argument ``Split.first`` names (the engine's ``Neighbours.first``, or an int). A CPU atomic is a plain
+read-modify-write, so the arrays a split kernel reduces into (``Split.maxima``: atomic maxima; ``Split.sums``: integer
+atomic adds) are private to each range but the first, and are folded into the kernel's own arrays after the join:
+a maximum and an integer sum do not depend on the order of their terms, so the result has the bits of one thread.
+Kernels with float atomic adds (the fluid's scatter onto the walls) are never split. On CUDA, under a recording
+``wp.Tape`` and with ``threads == 1`` a split launch is the plain one.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 from warp._src.codegen import StructInstance
 
@@ -46,7 +60,41 @@ CUDA_BLOCK_DIM: int | None = None
 #: tests that compare the two)
 REPLAY_ON_CPU = True
 
+#: the fewest threads of a launch one host thread takes in a split launch: below about this many particles a
+#: range's work (about 1 us a particle in the neighbour passes) is not worth the hand-over to a pool thread
+MIN_SPLIT_THREADS = 64
+
 _VALUE_TYPES = (int, float, bool)
+
+
+@dataclass(frozen=True)
+class Split:
+    """How ``LaunchReplays.launch`` may cut a launch into ranges of threads (module docstring).
+
+    Attributes:
+        first: index among the inputs of the range's first thread: a ``wp.struct`` with an int field ``first``
+            (the engine's ``Neighbours``: a copy per range) or an int argument (replaced per range); the kernel's
+            thread ``wp.tid()`` works on ``first + wp.tid()``
+        maxima: indices of the arrays the kernel ``wp.atomic_max``-es into
+        sums: indices of the integer arrays the kernel ``wp.atomic_add``-s into
+    """
+
+    first: int
+    maxima: tuple[int, ...] = ()
+    sums: tuple[int, ...] = ()
+
+
+_POOLS: dict = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The process's pool of ``workers`` host threads (made once per count; the calling thread runs a range too)."""
+    with _POOLS_LOCK:
+        pool = _POOLS.get(workers)
+        if pool is None:
+            pool = _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpsph-cpu")
+        return pool
 
 
 class _NotReplayable(Exception):
@@ -125,23 +173,32 @@ class LaunchReplays:
             ``REPLAY_ON_CPU`` off when it was made
     """
 
-    def __init__(self, device):
+    def __init__(self, device, threads: int = 1):
         self.device = wp.get_device(device)
         self.replaying = self.device.is_cpu and REPLAY_ON_CPU
+        #: host threads a split launch uses (1: none split; always 1 on CUDA and without replays)
+        self.threads = max(1, int(threads)) if self.replaying else 1
         self._records = {}  # key -> (record, the inputs, kept alive so that no id in the key is reused)
+        self._firsts = {}  # (struct key, first) -> (the struct's copy with that first, the original)
+        self._private = {}  # (id(array), range) -> (range's array, its numpy view, the original); range 0: its own
 
-    def launch(self, kernel, dim: int, inputs: list, taped: bool = True) -> None:
+    def launch(self, kernel, dim: int, inputs: list, taped: bool = True, split: Split | None = None) -> None:
         """``wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_tape=taped)``, replayed from a
-        record on the CPU."""
-        self.command(kernel, dim, inputs, taped)()
+        record on the CPU, cut into ranges over ``threads`` host threads where ``split`` says how."""
+        self.command(kernel, dim, inputs, taped, split)()
 
-    def command(self, kernel, dim: int, inputs: list, taped: bool = True):
+    def command(self, kernel, dim: int, inputs: list, taped: bool = True, split: Split | None = None):
         """The launch of ``kernel`` over ``dim`` threads with ``inputs`` as a callable of no arguments, for a loop
         that runs it many times: on the CPU the record's replay, else ``wp.launch``. ``taped``: whether a
         ``wp.Tape`` recording now must record the launch (then it is a plain launch); False for launches kept off
-        tapes (``record_tape=False``), which replay under a tape too. Inside ``recording_launches`` every call is
-        also logged."""
-        run = self._command(kernel, dim, inputs, taped)
+        tapes (``record_tape=False``), which replay under a tape too. ``split``: how the launch may be cut into
+        ranges of threads run on ``threads`` host threads at once (module docstring); None: one range. Inside
+        ``recording_launches`` every call is also logged."""
+        ranges = min(self.threads, int(dim) // MIN_SPLIT_THREADS)
+        if split is not None and ranges > 1 and not (taped and recording_tape() is not None):
+            run = self._split_command(kernel, int(dim), inputs, split, ranges)
+        else:
+            run = self._command(kernel, dim, inputs, taped)
         log = _LAUNCH_LOG
         if log is None:
             return run
@@ -166,8 +223,91 @@ class LaunchReplays:
                                      record_tape=taped)
         entry = self._records.get(key)
         if entry is None:
-            if len(self._records) >= MAX_RECORDS:
+            if len(self._records) >= MAX_RECORDS * self.threads:
                 self._records.clear()
+                self._firsts.clear()
+                self._private.clear()
             record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
             entry = self._records[key] = (record.launch, list(inputs))
         return entry[0]
+
+    def _split_command(self, kernel, dim: int, inputs: list, split: Split, ranges: int):
+        """The launch cut into ``ranges`` contiguous ranges of threads (``Split``), run at once: the calling thread
+        runs the first, the pool the others. Each range's record is made here, on the calling thread, so Warp loads
+        the module before any range runs."""
+        bounds = [dim * r // ranges for r in range(ranges + 1)]
+        # reduction input -> (the kernel's array, the private arrays of ranges 1, 2, ...), as numpy views
+        folds = {index: (self._view(inputs[index]), []) for index in (*split.maxima, *split.sums)}
+        runs, chunks = [], []
+        for r in range(ranges):
+            chunk = list(inputs)
+            chunks.append(chunk)  # the run below keeps them: a record holds their pointers
+            chunk[split.first] = self._first(inputs[split.first], bounds[r])
+            if r > 0:
+                for index, (_, privates) in folds.items():
+                    private, view = self._private_array(inputs[index], r)
+                    chunk[index] = private
+                    privates.append(view)
+            runs.append(self._command(kernel, bounds[r + 1] - bounds[r], chunk, False))
+        maxima = [folds[index] for index in split.maxima]
+        sums = [folds[index] for index in split.sums]
+        pool = _pool(ranges - 1)
+        first_run, other_runs = runs[0], runs[1:]
+
+        def run(kept=chunks):
+            for original, privates in maxima:  # each range starts from the value the whole launch starts from
+                for private in privates:
+                    private[...] = original
+            for _, privates in sums:
+                for private in privates:
+                    private[...] = 0
+            futures = [pool.submit(other) for other in other_runs]
+            try:
+                first_run()
+            finally:
+                for future in futures:
+                    future.result()
+            for original, privates in maxima:  # folded in the ranges' order
+                for private in privates:
+                    np.maximum(original, private, out=original)
+            for original, privates in sums:
+                for private in privates:
+                    original += private  # integer adds: exact (wrapping as the atomics do) in any order
+
+        return run
+
+    def _first(self, carrier, first: int):
+        """``carrier`` (a ``wp.struct`` with a field ``first``, or an int) for the range starting at thread
+        ``first``: a struct's copy is kept, keyed by the original's packed fields."""
+        if not isinstance(carrier, StructInstance):
+            if type(carrier) is not int:
+                raise TypeError(f"Split.first must name a wp.struct with a field 'first' or an int; got "
+                                f"{type(carrier).__name__}")
+            return int(carrier) + first
+        key = (type(carrier), bytes(carrier.__ctype__()), first)
+        entry = self._firsts.get(key)
+        if entry is None:
+            copy = carrier._cls()
+            copy.assign(carrier)
+            copy.first = carrier.first + first
+            entry = self._firsts[key] = (copy, carrier)
+        return entry[0]
+
+    def _private_array(self, array: wp.array, r: int):
+        """Range ``r``'s own copy of the reduction array ``array`` (made once) and its numpy view."""
+        key = (id(array), r)
+        entry = self._private.get(key)
+        if entry is None:
+            if not isinstance(array, wp.array):
+                raise TypeError(f"Split.maxima and Split.sums must name wp.arrays; got {type(array).__name__}")
+            private = wp.empty_like(array)
+            entry = self._private[key] = (private, private.numpy(), array)
+        return entry[0], entry[1]
+
+    def _view(self, array: wp.array):
+        """The numpy view of the CPU array ``array`` (kept with the array, so its id is not reused)."""
+        key = (id(array), 0)
+        entry = self._private.get(key)
+        if entry is None:
+            entry = self._private[key] = (array, array.numpy(), array)
+        return entry[1]

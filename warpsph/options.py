@@ -21,6 +21,7 @@ naming the keyword and what is allowed. Each field below says its unit and where
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 from dataclasses import dataclass
 
@@ -80,6 +81,27 @@ def default_neighbour_skin(is_cpu: bool, neighbour_list: bool, moving_solids: bo
     return DEFAULT_SKIN if is_cpu and neighbour_list and not moving_solids else 0.0
 
 
+#: the largest thread count ``default_cpu_threads`` picks: the split passes stream the particle arrays, and past a
+#: few cores memory bandwidth, not the cores, bounds them (docs/performance.md#cpu-threads)
+MAX_DEFAULT_CPU_THREADS = 8
+#: the largest ``cpu_threads`` accepted
+MAX_CPU_THREADS = 1024
+
+
+def available_cpus() -> int:
+    """The CPU cores this process may run on (its affinity mask where the platform has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity query (macOS, Windows)
+        return os.cpu_count() or 1
+
+
+def default_cpu_threads(is_cpu: bool) -> int:
+    """``cpu_threads``'s default: on the CPU the cores this process may use, at most MAX_DEFAULT_CPU_THREADS; 1 on
+    CUDA (where it does not act)."""
+    return max(1, min(available_cpus(), MAX_DEFAULT_CPU_THREADS)) if is_cpu else 1
+
+
 def clamp_allowance(fluid_count: int) -> int:
     """The clamps tolerated under clamp_policy="diverge" for ``fluid_count`` particles (CLAMP_ALLOWANCE, floored)."""
     return int(CLAMP_ALLOWANCE * int(fluid_count))
@@ -124,6 +146,10 @@ class CommonOptions:
     #: Brackbill et al. 1992 / Morris 2000 / Adami et al. 2010) or "akinci2013" (Akinci et al.'s cohesion and
     #: curvature forces, the graphics-style model) (docs/physics.md#surface-tension)
     surface_tension_model: str = "csf"
+    #: host threads the CPU's neighbour passes are split over, an integer in [1, MAX_CPU_THREADS]; 1: every pass on
+    #: the calling thread; the results have the same bits for every count; ignored on CUDA; None: by device
+    #: (``default_cpu_threads``) (docs/performance.md#cpu-threads)
+    cpu_threads: int | None = None
 
 
 @dataclass(frozen=True)
@@ -342,7 +368,7 @@ class Numerics:
     # ---- resolution: every default, once -------------------------------------------------------------------
     def validated(self, dim: int) -> "Numerics":
         """``resolve(dim)`` without a device: the device-dependent defaults (``wall_sums``, ``gradient_cache``,
-        ``neighbour_skin``) stay ``None``."""
+        ``neighbour_skin``, ``cpu_threads``) stay ``None``."""
         return self.resolve(dim, None)
 
     def resolve(self, dim: int, device=None, moving_solids: bool = False) -> "Numerics":
@@ -376,6 +402,8 @@ class Numerics:
             if neighbours.neighbour_skin is None:
                 neighbours = dataclasses.replace(neighbours, neighbour_skin=default_neighbour_skin(
                     is_cpu, neighbours.neighbour_list, moving_solids))
+            if common.cpu_threads is None:
+                common = dataclasses.replace(common, cpu_threads=default_cpu_threads(is_cpu))
         if dfsph_options.gradient_cache and not neighbours.neighbour_list:
             raise ValueError("gradient_cache=True needs neighbour_list=True (the gradients are stored per list "
                              "entry); leave gradient_cache unset or False")
@@ -409,12 +437,18 @@ def _resolve_common(o: CommonOptions, dim: int) -> CommonOptions:
     max_particles = None if o.max_particles is None else check_positive_int("max_particles", o.max_particles)
     check_choice("clamp_policy", o.clamp_policy, CLAMP_POLICIES)
     check_choice("surface_tension_model", o.surface_tension_model, SURFACE_TENSION_MODELS)
+    cpu_threads = o.cpu_threads
+    if cpu_threads is not None:
+        cpu_threads = check_positive_int("cpu_threads", cpu_threads)
+        if cpu_threads > MAX_CPU_THREADS:
+            raise ValueError(f"cpu_threads must be an integer in [1, {MAX_CPU_THREADS}] (host threads; None: by "
+                             f"device); got {o.cpu_threads!r}")
     return CommonOptions(kernel=o.kernel, support_ratio=ratio, gradient_correction=check_bool(
         "gradient_correction", o.gradient_correction), c0=c0, alpha=check_non_negative("alpha", o.alpha),
         viscous_factor=_check_time_step_factor("viscous_factor", o.viscous_factor),
         max_dt=_check_time_step_factor("max_dt", o.max_dt), reorder_every=o.reorder_every,
         max_particles=max_particles, allow_unstable=check_bool("allow_unstable", o.allow_unstable),
-        clamp_policy=o.clamp_policy, surface_tension_model=o.surface_tension_model)
+        clamp_policy=o.clamp_policy, surface_tension_model=o.surface_tension_model, cpu_threads=cpu_threads)
 
 
 def _check_stability(solver: str, common: CommonOptions, solver_options) -> None:

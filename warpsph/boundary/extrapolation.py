@@ -33,8 +33,8 @@ import functools
 
 import warp as wp
 
-from ..launches import LaunchReplays, recording_tape
-from ..neighbours.engine import LoopForm, Neighbours, points_around, thread_particle, wall_neighbours
+from ..launches import LaunchReplays, Split, recording_tape
+from ..neighbours.engine import LoopForm, Neighbours, points_around, thread_index, thread_particle, wall_neighbours
 from ..neighbours.periodic import PeriodicImages
 from ..solver_config import SolverConfig
 from ..sph.smoothing_kernels import kernel_functions
@@ -220,7 +220,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
         wall_velocities: wp.array(dtype=wp.vec3),  # m/s, (Nb,), the walls' own (moving walls), or empty
         wall_accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (Nb,), the walls' own (moving walls), or empty
     ):
-        k = wp.tid()
+        k = thread_index(nb, wp.tid())  # the wall particle (nb.first: a split launch's range)
         if listed.shape[0] > 0:
             if listed[k] == 0:  # no fluid within h: the sums below would be zero
                 if wp.static(with_pressures):
@@ -260,14 +260,22 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
     return wall_gather
 
 
+#: how the gather splits over CPU threads (``warpsph.launches.Split``): by its ``Neighbours``, over the wall particles;
+#: it has no atomics. The scatter's float atomic adds are not split: their order sets the sums' rounding
+GATHER_SPLIT = Split(first=0)
+
+
 class WallExtrapolation:
     """Launches the wall extrapolation of one solver in the form its ``SolverConfig.wall_gather`` picks.
 
     ``pressures``: compute p_k (WCSPH) or only v_k (DFSPH). The scatter needs three sum arrays per wall particle
     (``weight``, ``pressure_sum``, ``velocity_sum``: 1/m^dim, Pa/m^dim, m/s/m^dim, (Nb,)), which it zeroes first; the
-    gather ignores them. ``motion``: the model's ``MovingWalls`` (their velocities and accelerations enter), or None."""
+    gather ignores them. ``motion``: the model's ``MovingWalls`` (their velocities and accelerations enter), or None.
+    ``threads``: the host threads the gather splits over on the CPU (``Numerics.cpu_threads``); the scatter runs on
+    one."""
 
-    def __init__(self, cfg: SolverConfig, boundary_count: int, device, pressures: bool = True, motion=None):
+    def __init__(self, cfg: SolverConfig, boundary_count: int, device, pressures: bool = True, motion=None,
+                 threads: int = 1):
         self.boundary_count = int(boundary_count)
         self.device = device
         if motion is not None:
@@ -277,7 +285,7 @@ class WallExtrapolation:
         self.pressures = bool(pressures)
         self.mirrored_velocity = cfg.mirrored_wall_velocity
         self.gather = bool(cfg.wall_gather)
-        self._launches = LaunchReplays(device)  # replayed from records on the CPU (warpsph.launches)
+        self._launches = LaunchReplays(device, threads=threads)  # replayed from records on the CPU (warpsph.launches)
         if self.gather:
             self._gather_kernel = make_gather_kernel(cfg, self.pressures)
             # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
@@ -306,7 +314,8 @@ class WallExtrapolation:
                 neighbour_list.mark_listed_walls(listed)
             self._launches.launch(self._gather_kernel, self.boundary_count,
                                   [nb, positions, densities, pressures, velocities, gravity, boundary_pressures,
-                                   boundary_velocities, listed, self._wall_velocities, self._wall_accelerations])
+                                   boundary_velocities, listed, self._wall_velocities, self._wall_accelerations],
+                                  split=GATHER_SPLIT)
             return
         weight, pressure_sum, velocity_sum = sums
         weight.zero_()

@@ -54,6 +54,8 @@ class Neighbours:
         fluid_counts: wp.array(int32, (N,)): fluid neighbours stored per particle, or empty
         wall_counts: wp.array(int32, (N,)): wall neighbours stored per particle, or empty
         h: float, m: the support radius (the loops keep r < h)
+        first: int, the launch's first thread: thread ``wp.tid()`` works on thread index ``first + wp.tid()`` (0
+            but in the ranges of a launch split over CPU threads, ``warpsph.launches.Split``)
     """
 
     fluid_grid: wp.uint64
@@ -63,6 +65,7 @@ class Neighbours:
     fluid_counts: wp.array(dtype=wp.int32)
     wall_counts: wp.array(dtype=wp.int32)
     h: float
+    first: int
 
 
 @dataclass(frozen=True)
@@ -108,14 +111,22 @@ def make_neighbours(fluid_grid, model, neighbour_list=None) -> Neighbours:
         nb.fluid_counts = wp.zeros(0, dtype=wp.int32, device=device)
         nb.wall_counts = nb.fluid_counts
     nb.h = float(model.support_radius)
+    nb.first = 0
     return nb
 
 
 @wp.func
+def thread_index(nb: Neighbours, tid: int) -> int:
+    """The launch-wide index of thread ``tid`` (``wp.tid()``): ``nb.first + tid`` (a split launch's range starts at
+    ``nb.first``)."""
+    return nb.first + tid
+
+
+@wp.func
 def thread_particle(nb: Neighbours, tid: int) -> int:
-    """The particle thread ``tid`` works on: threads run in the fluid grid's cell order, so that neighbouring threads
-    read neighbouring particles."""
-    return wp.hash_grid_point_id(nb.fluid_grid, tid)
+    """The particle thread ``tid`` (``wp.tid()``) works on: threads run in the fluid grid's cell order, so that
+    neighbouring threads read neighbouring particles (from ``nb.first`` on in a split launch's range)."""
+    return wp.hash_grid_point_id(nb.fluid_grid, nb.first + tid)
 
 
 @functools.cache

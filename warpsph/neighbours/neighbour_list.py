@@ -33,7 +33,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from ..launches import LaunchReplays
+from ..launches import LaunchReplays, Split
 from .periodic import PeriodicImages, image_count, image_shift
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
@@ -309,6 +309,12 @@ def store_counts(i: int, found: int, n_fluid: int, n_wall: int, capacity: int,
     wall_counts[i] = n_wall
 
 
+#: how the build and the filter split over CPU threads (``warpsph.launches.Split``): the first sorted index is their
+#: last argument, ``overflow`` an atomic maximum; the build counter is written by thread 0 alone
+BUILD_SPLIT = Split(first=17, maxima=(12,))
+FILTER_SPLIT = Split(first=11, maxima=(10,))
+
+
 @functools.cache
 def make_build_kernel(cfg):
     """The list pass: per fluid particle, the grid scan of ``scan_grid`` (over the periodic images), keeping fluid
@@ -335,10 +341,11 @@ def make_build_kernel(cfg):
         gate_limit: float,
         reference_positions: wp.array(dtype=wp.vec3),  # out, m, (N,) or empty: x at this build (Verlet list)
         builds: wp.array(dtype=wp.int32),  # (1,), counts the builds done
+        first: int,  # the launch's first sorted index (0; a range's start in a split launch, warpsph.launches)
     ):
         if gate[0] <= gate_limit:
             return
-        tid = wp.tid()
+        tid = first + wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
         x_i = sorted_positions[tid]
         if reference_positions.shape[0] > 0:
@@ -393,8 +400,9 @@ def make_filter_kernel(cfg):
         fluid_counts: wp.array(dtype=wp.int32),  # out, (N,)
         wall_counts: wp.array(dtype=wp.int32),  # out, (N,)
         overflow: wp.array(dtype=wp.int32),  # (1,)
+        first: int,  # the launch's first sorted index (0; a range's start in a split launch, warpsph.launches)
     ):
-        tid = wp.tid()
+        tid = first + wp.tid()
         i = wp.hash_grid_point_id(fluid_grid, tid)
         x_i = positions[i]
         capacity = entries.shape[0]
@@ -531,7 +539,8 @@ class NeighbourList:
             self.rebuild = wp.zeros(1, dtype=wp.float32, device=device)
             self._filter = make_filter_kernel(cfg)
         self.device = device
-        self._launches = LaunchReplays(device)  # the build's launches, replayed from records on the CPU
+        # the build's launches, replayed from records on the CPU, the scans split over Numerics.cpu_threads
+        self._launches = LaunchReplays(device, threads=getattr(model.numerics, "cpu_threads", None) or 1)
         self._count = particle_count  # the fluid particles of the last build (fewer than N under emitters or sinks)
 
     def carried_arrays(self) -> dict:
@@ -568,7 +577,7 @@ class NeighbourList:
         if self.skin <= 0.0:
             launch(self._kernel, n, [*grids, self.support_radius, self.wall_cells, self.entries, self.fluid_counts,
                                      self.wall_counts, self.overflow, self._always, 0.0, self._no_reference,
-                                     self.builds], taped=False)
+                                     self.builds, 0], taped=False, split=BUILD_SPLIT)
             return
         self.rebuild.zero_()
         launch(flag_displaced, n, [positions, self.reference_positions, (0.5 * self.skin) ** 2, self.rebuild],
@@ -576,10 +585,11 @@ class NeighbourList:
         launch(self._kernel, n, [*grids, self.support_radius + self.skin, self.wall_cells, self.skin_entries,
                                  self.skin_fluid_counts,
                                  self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
-                                 self.reference_positions, self.builds], taped=False)
+                                 self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
         launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self.support_radius,
                                  self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
-                                 self.fluid_counts, self.wall_counts, self.overflow], taped=False)
+                                 self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,
+               split=FILTER_SPLIT)
 
 
     def refresh_walls(self) -> None:

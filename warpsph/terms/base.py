@@ -39,6 +39,8 @@ from typing import Any, ClassVar, NamedTuple
 
 import warp as wp
 
+from ..launches import Split
+
 
 @wp.struct
 class TermFields:
@@ -68,6 +70,10 @@ PREPASS_ARGUMENTS = (
     "rest_density",  # float, kg/m^3
     "fields",  # TermFields, written
 )
+
+#: how a pre-pass splits over CPU threads (``warpsph.launches.Split``): by its ``Neighbours``; a pre-pass writes only
+#: its particle's fields (no atomics), so its ranges need no reduction
+PREPASS_SPLIT = Split(first=0)
 
 
 @wp.struct

@@ -18,7 +18,8 @@ from ... import terms as _terms
 from ...boundary.moving import MovingWallPairContext
 from ...boundary.walls import Walls
 from ...control import CoefficientArrays
-from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_particle, wall_neighbours
+from ...launches import Split
+from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_index, thread_particle, wall_neighbours
 from ...solver_config import SolverConfig
 from ...sph.smoothing_kernels import kernel_functions
 from ...sph.time_step import criterion_magnitude
@@ -33,6 +34,14 @@ RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
 #: order. One int64 that every thread adds to serialises the atomics on one address (on an H200, 1e6 particles: the
 #: residual pass took 0.83 ms, four times the correction pass over the same neighbours); the sum is the same integer
 RESIDUAL_PARTS = 1024
+
+#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``; argument positions of the kernels
+#: below): the ``Neighbours`` first, the source pass's residual parts (int64 adds), the non-pressure pass's two
+#: atomic maxima; the density-factor and correction passes write only their particle's values
+FACTOR_SPLIT = Split(first=0)
+SOURCE_SPLIT = Split(first=0, sums=(14,))
+CORRECTION_SPLIT = Split(first=0)
+NONPRESSURE_SPLIT = Split(first=0, maxima=(12, 13))
 
 
 def residual_cap(particle_count: int) -> float:
@@ -328,7 +337,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         eta = residual_threshold(tolerance, step, wp.static(int(divergence)))  # the divergence pass's dt is dt_prev
         steps = wp.min(error / eta, cap) * RESIDUAL_STEPS_PER_THRESHOLD
         if i < counted:
-            wp.atomic_add(residual_parts, wp.tid() % RESIDUAL_PARTS, wp.int64(steps + 0.5))
+            wp.atomic_add(residual_parts, thread_index(nb, wp.tid()) % RESIDUAL_PARTS, wp.int64(steps + 0.5))
 
     return source_pass
 

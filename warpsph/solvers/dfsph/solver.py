@@ -80,16 +80,21 @@ from ...boundary.extrapolation import WallExtrapolation
 from ...boundary.moving import advance_time
 from ...boundary.walls import make_walls
 from ...control import Clock
-from ...launches import recording_tape
+from ...launches import LaunchReplays, recording_tape
 from ...model import Model
 from ...neighbours.search import NeighbourSearch
 from ...sph.time_step import make_displacement_time_step_kernel
 from ...state import State
+from ...terms.base import PREPASS_SPLIT
 from ...terms.context import prepass_kernels, term_fields
 from ..base import Solver
 from ..step_checks import check_dt, check_states
 from .kernels import (
+    CORRECTION_SPLIT,
+    FACTOR_SPLIT,
+    NONPRESSURE_SPLIT,
     RESIDUAL_PARTS,
+    SOURCE_SPLIT,
     make_correction_kernel,
     make_density_factor_kernel,
     make_drift_kernel,
@@ -170,6 +175,9 @@ class DFSPHSolver(Solver):
         if cfg.solver != "dfsph":
             raise ValueError(f"DFSPHSolver needs a model built with solver='dfsph'; got {cfg.solver!r}")
         N = self.particle_count
+        threads = n.cpu_threads or 1
+        # the neighbour passes split over Numerics.cpu_threads host threads on the CPU (warpsph.launches)
+        self._launches = LaunchReplays(device, threads=threads)
         self.wall_factor = WALL_PRESSURE_FACTORS[n.wall_pressure]
 
         def zeros(shape, dtype):
@@ -210,7 +218,8 @@ class DFSPHSolver(Solver):
         # 5a: the walls' mirrored no-slip velocity (Adami et al. 2012), the Shepard average of the fluid's velocities
         # around each wall particle (warpsph.boundary.extrapolation) without its pressure sums
         nb = model.boundary_count if cfg.mirrored_wall_velocity else 0
-        self._walls = WallExtrapolation(cfg, nb, device, pressures=False, motion=model.moving) if nb else None
+        self._walls = (WallExtrapolation(cfg, nb, device, pressures=False, motion=model.moving, threads=threads)
+                       if nb else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves
         self.motion_time = wp.zeros(1, dtype=wp.float64, device=device) if model.moving is not None else None
@@ -284,7 +293,7 @@ class DFSPHSolver(Solver):
         self._launches.launch(self._density_factor_kernel, state.particle_count,
                               [self.search.loop_args, state.positions, state.masses, self.walls, m.gradient_scale,
                                m.rest_density, self.wall_factor, state.densities, self.factors, self.neighbour_counts,
-                               self.gradients])
+                               self.gradients], split=FACTOR_SPLIT)
         if self.exchange is not None:  # the ghosts' summation density, from their owners
             self.exchange.ghosts(state.densities)
 
@@ -328,8 +337,8 @@ class DFSPHSolver(Solver):
         # on the CPU the loop body's launches are replayed from records (warpsph.launches): it runs from Python at
         # every iteration. On CUDA the frame graphs capture the loop once; there the plain launches stay
         launches = self._launches
-        source = launches.command(kernel, N, source_inputs)
-        correct = launches.command(self._correction_kernel, N, correction_inputs)
+        source = launches.command(kernel, N, source_inputs, split=SOURCE_SPLIT)
+        correct = launches.command(self._correction_kernel, N, correction_inputs, split=CORRECTION_SPLIT)
         conditions = [launches.command(solver_condition, 1, inputs) for inputs in condition_inputs]
         mark = source  # the warm start's marking pass: its k_i are read only by the particle's own warm start
         if exchange is not None:  # each pass's ghost values from their owners, the residual summed over all
@@ -417,14 +426,14 @@ class DFSPHSolver(Solver):
         for kernel in self._prepass_kernels:  # 5b: the fields the terms' hooks read (surface normals, curvature)
             self._launches.launch(kernel, N, [self.search.loop_args, state_in.positions, state_in.masses,
                                               state_in.densities, self.walls, m.gradient_scale, m.rest_density,
-                                              self.fields])
+                                              self.fields], split=PREPASS_SPLIT)
         self.max_speed.zero_()
         self.max_acceleration.zero_()
         self._launches.launch(self._nonpressure_kernel, N,
                               [self.search.loop_args, state_in.positions, velocities, state_in.masses,
                                state_in.densities, self.walls, m.gradient_scale, m.rest_density, c.device_struct,
                                m.speed_of_sound, self.external_accelerations, self.accelerations, self.max_speed,
-                               self.max_acceleration, self.fields])
+                               self.max_acceleration, self.fields], split=NONPRESSURE_SPLIT)
         # 6: time step
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does

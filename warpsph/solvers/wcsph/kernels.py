@@ -18,6 +18,7 @@ from ...boundary.clamp import no_velocity_out_of_face
 from ...boundary.moving import MovingWallPairContext
 from ...boundary.walls import Walls
 from ...control import CoefficientArrays
+from ...launches import Split
 from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_particle, wall_neighbours
 from ...solver_config import SolverConfig
 from ...sph.compensated import add_scalar_with_carry
@@ -27,6 +28,13 @@ from ...sph.state_equations import pressure_function
 from ...terms.base import TermContext, TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
 from ..integration import make_drift
+
+
+#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``; argument positions of the kernels
+#: below): the ``Neighbours`` first, the acceleration pass's two atomic maxima, the drift's clamp counter
+DENSITY_SPLIT = Split(first=0)
+ACCELERATION_SPLIT = Split(first=0, maxima=(13, 14))
+CONTINUITY_SPLIT = Split(first=0, sums=(12,))
 
 
 @wp.struct

@@ -33,16 +33,20 @@ from ...boundary.extrapolation import WallExtrapolation
 from ...boundary.moving import advance_time
 from ...boundary.walls import make_walls
 from ...control import Clock
-from ...launches import recording_tape
+from ...launches import LaunchReplays, recording_tape
 from ...model import Model
 from ...neighbours.search import NeighbourSearch
 from ...sph.state_equations import density_at_pressure
 from ...sph.time_step import make_time_step_kernel
 from ...state import State
+from ...terms.base import PREPASS_SPLIT
 from ...terms.context import prepass_kernels, term_fields
 from ..base import Solver
 from ..step_checks import check_dt, check_states
 from .kernels import (
+    ACCELERATION_SPLIT,
+    CONTINUITY_SPLIT,
+    DENSITY_SPLIT,
     make_acceleration_kernel,
     make_continuity_kernel,
     make_density_kernel,
@@ -123,12 +127,15 @@ class WCSPHSolver(Solver):
         super().__init__(model, particle_count)
         device = model.device
         cfg = model.config
+        threads = model.numerics.cpu_threads or 1
+        # the neighbour passes split over Numerics.cpu_threads host threads on the CPU (warpsph.launches)
+        self._launches = LaunchReplays(device, threads=threads)
         self.scratch = StepScratch(model, self.particle_count)
         continuity = cfg.density == "continuity"
         self._density_kernel = make_density_kernel(cfg)
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
-        self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving)
+        self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving, threads=threads)
                        if model.boundary_count else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves
@@ -184,7 +191,7 @@ class WCSPHSolver(Solver):
             return
         self._launches.launch(self._density_kernel, state.particle_count,
                               [s.search.loop_args, state.positions, state.masses, s.walls, m.rest_density,
-                               m.coefficients.stiffness, state.densities, state.pressures])
+                               m.coefficients.stiffness, state.densities, state.pressures], split=DENSITY_SPLIT)
         if self.exchange is not None:  # the ghosts' summation density and pressure, from their owners
             self.exchange.ghosts(state.densities, state.pressures)
 
@@ -201,14 +208,14 @@ class WCSPHSolver(Solver):
         for kernel in self._prepass_kernels:  # the fields the terms' hooks read (surface normals, curvature)
             self._launches.launch(kernel, state.particle_count,
                                   [s.search.loop_args, state.positions, state.masses, state.densities, s.walls,
-                                   m.gradient_scale, m.rest_density, s.fields])
+                                   m.gradient_scale, m.rest_density, s.fields], split=PREPASS_SPLIT)
         s.max_speed.zero_()
         s.max_acceleration.zero_()
         self._launches.launch(self._acceleration_kernel, state.particle_count,
                               [s.search.loop_args, state.positions, state.velocities, state.masses, state.densities,
                                state.pressures, s.walls, m.gradient_scale, m.rest_density, m.speed_of_sound,
                                c.device_struct, self.external_accelerations, s.accelerations, s.max_speed,
-                               s.max_acceleration, s.fields])
+                               s.max_acceleration, s.fields], split=ACCELERATION_SPLIT)
 
     def step(self, state_in: State, state_out: State, dt, clock: Clock | None = None,
              scratch: StepScratch | None = None) -> None:
@@ -290,7 +297,7 @@ class WCSPHSolver(Solver):
                                m.rest_density, m.speed_of_sound,
                                m.numerics.density_diffusion * m.smoothing_length * m.speed_of_sound,
                                state_in.position_carry, state_out.position_carry, state_in.density_carry,
-                               state_out.density_carry])
+                               state_out.density_carry], split=CONTINUITY_SPLIT)
 
     @staticmethod
     def _check_tape_scratch(s: StepScratch) -> None:
