@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import itertools
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -63,6 +64,10 @@ REPLAY_ON_CPU = True
 #: the fewest threads of a launch one host thread takes in a split launch: below about this many particles a
 #: range's work (about 1 us a particle in the neighbour passes) is not worth the hand-over to a pool thread
 MIN_SPLIT_THREADS = 64
+
+#: ranges per host thread in a split launch: the host threads take ranges as they finish the last, so a range of
+#: costly particles (near walls, in a splash) delays the pass by a fraction of a thread's share
+RANGES_PER_THREAD = 4
 
 _VALUE_TYPES = (int, float, bool)
 
@@ -194,8 +199,8 @@ class LaunchReplays:
         tapes (``record_tape=False``), which replay under a tape too. ``split``: how the launch may be cut into
         ranges of threads run on ``threads`` host threads at once (module docstring); None: one range. Inside
         ``recording_launches`` every call is also logged."""
-        ranges = min(self.threads, int(dim) // MIN_SPLIT_THREADS)
-        if split is not None and ranges > 1 and not (taped and recording_tape() is not None):
+        ranges = min(self.threads * RANGES_PER_THREAD, int(dim) // MIN_SPLIT_THREADS)
+        if split is not None and self.threads > 1 and ranges > 1 and not (taped and recording_tape() is not None):
             run = self._split_command(kernel, int(dim), inputs, split, ranges)
         else:
             run = self._command(kernel, dim, inputs, taped)
@@ -223,7 +228,7 @@ class LaunchReplays:
                                      record_tape=taped)
         entry = self._records.get(key)
         if entry is None:
-            if len(self._records) >= MAX_RECORDS * self.threads:
+            if len(self._records) >= MAX_RECORDS * self.threads * RANGES_PER_THREAD:
                 self._records.clear()
                 self._firsts.clear()
                 self._private.clear()
@@ -232,9 +237,9 @@ class LaunchReplays:
         return entry[0]
 
     def _split_command(self, kernel, dim: int, inputs: list, split: Split, ranges: int):
-        """The launch cut into ``ranges`` contiguous ranges of threads (``Split``), run at once: the calling thread
-        runs the first, the pool the others. Each range's record is made here, on the calling thread, so Warp loads
-        the module before any range runs."""
+        """The launch cut into ``ranges`` contiguous ranges of threads (``Split``), run at once by the calling thread
+        and ``threads - 1`` pool threads, each taking the next range not yet taken. Each range's record is made here,
+        on the calling thread, so Warp loads the module before any range runs."""
         bounds = [dim * r // ranges for r in range(ranges + 1)]
         # reduction input -> (the kernel's array, the private arrays of ranges 1, 2, ...), as numpy views
         folds = {index: (self._view(inputs[index]), []) for index in (*split.maxima, *split.sums)}
@@ -251,8 +256,14 @@ class LaunchReplays:
             runs.append(self._command(kernel, bounds[r + 1] - bounds[r], chunk, False))
         maxima = [folds[index] for index in split.maxima]
         sums = [folds[index] for index in split.sums]
-        pool = _pool(ranges - 1)
-        first_run, other_runs = runs[0], runs[1:]
+        helpers = min(self.threads, ranges) - 1
+        pool = _pool(helpers)
+
+        def take(queue):
+            for r in iter(queue.__next__, None):  # itertools.count's next is atomic under the GIL
+                if r >= ranges:
+                    return
+                runs[r]()
 
         def run(kept=chunks):
             for original, privates in maxima:  # each range starts from the value the whole launch starts from
@@ -261,9 +272,10 @@ class LaunchReplays:
             for _, privates in sums:
                 for private in privates:
                     private[...] = 0
-            futures = [pool.submit(other) for other in other_runs]
+            queue = itertools.count()
+            futures = [pool.submit(take, queue) for _ in range(helpers)]
             try:
-                first_run()
+                take(queue)
             finally:
                 for future in futures:
                     future.result()

@@ -46,12 +46,12 @@ def channel() -> ws.Scene:
 
 @pytest.fixture
 def split_counts(monkeypatch):
-    """Counts the split launches by kernel and number of ranges."""
+    """Counts the split launches by kernel, host threads and number of ranges."""
     counts = collections.Counter()
     original = launches.LaunchReplays._split_command
 
     def counted(self, kernel, dim, inputs, split, ranges):
-        counts[(kernel.key, ranges)] += 1
+        counts[(kernel.key, self.threads, ranges)] += 1
         return original(self, kernel, dim, inputs, split, ranges)
 
     monkeypatch.setattr(launches.LaunchReplays, "_split_command", counted)
@@ -107,9 +107,10 @@ def test_threads_give_the_bits_of_one_thread(name, split_counts):
     for threads, repeats in ((2, 2), (3, 1)):
         for repeat in range(repeats):
             assert_same(one, run(make, solver, threads, **numerics), f"{name}, {threads} threads, run {repeat}")
-    ranges = {r for _, r in split_counts}
-    assert ranges == {2, 3}, f"the passes did not split as asked: {dict(split_counts)}"
-    split_kernels = " ".join(key for key, _ in split_counts)
+    threads = {t for _, t, _ in split_counts}
+    assert threads == {2, 3}, f"the passes did not split as asked: {dict(split_counts)}"
+    assert all(r >= t for _, t, r in split_counts)
+    split_kernels = " ".join(key for key, _, _ in split_counts)
     expected = ["acceleration_pass"] if solver == "wcsph" else ["density_factor", "source_pass", "correction_pass",
                                                                   "nonpressure_pass"]
     if numerics.get("neighbour_list", True):
@@ -185,11 +186,10 @@ def test_tape_keeps_one_thread(split_counts):
     tape = wp.Tape()
     with tape:
         solver.step(start, taped, dt, scratch=solver.new_scratch(requires_grad=True))
-    assert not any("acceleration_pass" in key or "continuity_drift" in key for key, _ in split_counts)
-    assert any(launch[0].key.endswith(("acceleration_pass", "continuity_drift")) or "acceleration_pass" in
-               launch[0].key for launch in tape.launches)
+    assert not any("acceleration_pass" in key or "continuity_drift" in key for key, _, _ in split_counts)
+    assert any("acceleration_pass" in launch[0].key for launch in tape.launches)  # taped as one launch
     solver.step(start, plain, dt)
-    assert any("acceleration_pass" in key for key, _ in split_counts)
+    assert any("acceleration_pass" in key for key, _, _ in split_counts)
     assert np.array_equal(taped.positions.numpy(), plain.positions.numpy())
     assert np.array_equal(taped.densities.numpy(), plain.densities.numpy())
 
