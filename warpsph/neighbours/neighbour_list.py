@@ -112,11 +112,6 @@ def row_range(grid: wp.uint64, row: int, first: int, last: int) -> wp.vec2i:
     return wp.vec2i(lo, hi)
 
 
-#: cells: the slack on the distance from a query to a cell's bounds before a row or a row's end cell is skipped
-#: (the cell of a point p is floor(p / width) in float32, about 1e-4 cells off at 1e3 cells from the origin)
-CELL_MARGIN = wp.constant(1.0e-2)
-
-
 @wp.func
 def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, nz: int, x_q: wp.vec3,
               h: float, skip: int, entries: wp.array2d(dtype=wp.int32), i: int, counts: wp.vec2i, other: int,
@@ -129,44 +124,18 @@ def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: in
     capacity = entries.shape[0]
     inv = grid_cell_width_inv(grid)
     x0 = grid_cell_coord((x_q[0] - h) * inv)
-    x1_all = grid_cell_coord((x_q[0] + h) * inv)
-    x1 = grid_query_end(x0, x1_all, nx)
+    x1 = grid_query_end(x0, grid_cell_coord((x_q[0] + h) * inv), nx)
     y0 = grid_cell_coord((x_q[1] - h) * inv)
-    y1_all = grid_cell_coord((x_q[1] + h) * inv)
-    y1 = grid_query_end(y0, y1_all, ny)
+    y1 = grid_query_end(y0, grid_cell_coord((x_q[1] + h) * inv), ny)
     z0 = grid_cell_coord((x_q[2] - h) * inv)
-    z1_all = grid_cell_coord((x_q[2] + h) * inv)
-    z1 = grid_query_end(z0, z1_all, nz)
-    # Rows (and a row's ends) wholly beyond h of x_q hold no pair: they are skipped, in cell units, with a margin of
-    # CELL_MARGIN for the rounding of p / width. Only on an axis whose cells are all visited once at their own
-    # coordinates (not folded short by grid_query_end), where a cell's coordinate bounds the distance of its points.
-    q = x_q * inv
-    hc = h * inv
-    prune_x = x1 == x1_all
-    prune_y = y1 == y1_all
-    prune_z = z1 == z1_all
+    z1 = grid_query_end(z0, grid_cell_coord((x_q[2] + h) * inv), nz)
+    px0 = wrap_cell(x0, nx)
+    span = x1 - x0
     found = counts[0]
     n = counts[1]  # stored
     for z in range(z0, z1 + 1):
         pz = wrap_cell(z, nz)
-        dz = float(0.0)
-        if prune_z:
-            dz = wp.max(wp.max(float(z) - q[2], q[2] - float(z + 1)) - CELL_MARGIN, 0.0)
         for y in range(y0, y1 + 1):
-            dy = float(0.0)
-            if prune_y:
-                dy = wp.max(wp.max(float(y) - q[1], q[1] - float(y + 1)) - CELL_MARGIN, 0.0)
-            reach2 = hc * hc - dy * dy - dz * dz
-            if reach2 <= 0.0:
-                continue
-            rx0 = x0
-            rx1 = x1
-            if prune_x:
-                reach = wp.sqrt(reach2) + CELL_MARGIN
-                rx0 = wp.max(x0, grid_cell_coord(q[0] - reach))
-                rx1 = wp.min(x1, grid_cell_coord(q[0] + reach))
-            px0 = wrap_cell(rx0, nx)
-            span = rx1 - rx0
             row = (pz * ny + wrap_cell(y, ny)) * nx
             for part in range(span + 1):
                 # one range [lo, hi) for the whole row when it does not wrap, else one per cell
@@ -179,7 +148,7 @@ def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: in
                     lo = r[0]
                     hi = r[1]
                 else:
-                    cell = row + wrap_cell(rx0 + part, nx)
+                    cell = row + wrap_cell(x0 + part, nx)
                     lo = grid_cell_start(grid, cell)
                     hi = grid_cell_end(grid, cell)
                 for k in range(lo, hi):
