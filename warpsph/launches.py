@@ -23,7 +23,8 @@ read-modify-write, so the arrays a split kernel reduces into (``Split.maxima``: 
 atomic adds) are private to each range but the first, and are folded into the kernel's own arrays after the join:
 a maximum and an integer sum do not depend on the order of their terms, so the result has the bits of one thread.
 Kernels with float atomic adds (the fluid's scatter onto the walls) are never split. On CUDA, under a recording
-``wp.Tape`` and with ``threads == 1`` a split launch is the plain one.
+``wp.Tape``, inside a CPU graph capture (``wp.ScopedCapture``: a captured graph replays launches, not the folds) and
+with ``threads == 1`` a split launch is the plain one.
 """
 
 from __future__ import annotations
@@ -183,6 +184,8 @@ class LaunchReplays:
         self.replaying = self.device.is_cpu and REPLAY_ON_CPU
         #: host threads a split launch uses (1: none split; always 1 on CUDA and without replays)
         self.threads = max(1, int(threads)) if self.replaying else 1
+        # a split kernel keeps one record per range
+        self._most_records = MAX_RECORDS * (self.threads * RANGES_PER_THREAD if self.threads > 1 else 1)
         self._records = {}  # key -> (record, the inputs, kept alive so that no id in the key is reused)
         self._firsts = {}  # (struct key, first) -> (the struct's copy with that first, the original)
         self._private = {}  # (id(array), range) -> (range's array, its numpy view, the original); range 0: its own
@@ -228,7 +231,7 @@ class LaunchReplays:
                                      record_tape=taped)
         entry = self._records.get(key)
         if entry is None:
-            if len(self._records) >= MAX_RECORDS * self.threads * RANGES_PER_THREAD:
+            if len(self._records) >= self._most_records:
                 self._records.clear()
                 self._firsts.clear()
                 self._private.clear()
@@ -258,6 +261,10 @@ class LaunchReplays:
         sums = [folds[index] for index in split.sums]
         helpers = min(self.threads, ranges) - 1
         pool = _pool(helpers)
+        device = self.device
+        # a CPU graph capture (wp.ScopedCapture, Simulation.frame_graphs) records launches, not the folds below:
+        # there the launch stays whole
+        whole = self._command(kernel, dim, inputs, False)
 
         def take(queue):
             for r in iter(queue.__next__, None):  # itertools.count's next is atomic under the GIL
@@ -266,6 +273,9 @@ class LaunchReplays:
                 runs[r]()
 
         def run(kept=chunks):
+            if device.is_capturing:
+                whole()
+                return
             for original, privates in maxima:  # each range starts from the value the whole launch starts from
                 for private in privates:
                     private[...] = original

@@ -218,3 +218,18 @@ def test_checkpoint_keeps_the_count(tmp_path):
         sim.substep()
         loaded.substep()
     assert np.array_equal(sim.positions(), loaded.positions())
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_frame_graphs_keep_the_bits(solver):
+    """A CPU graph capture (Simulation.frame_graphs) records launches, not the folds of split reductions: captured
+    substeps run their launches whole and give the bits of one thread."""
+    def advanced(threads):
+        sim = dam_break(2).build(device="cpu", solver=solver, cpu_threads=threads, neighbour_skin=0.0)
+        sim.frame_graphs = True
+        sim.advance(0.01)
+        assert sim.frame_graphs
+        return sim.positions(), sim.velocities(), sim.substeps
+
+    one, two = advanced(1), advanced(2)
+    assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1]) and one[2] == two[2]
