@@ -95,6 +95,8 @@ for solver in cases.SOLVERS:
 d = DistributedSimulation(cases.dam_break_2d(), device="cpu", comm=world)
 summary = d.run(duration=0.01, fps=200.0, out=scratch / "run.usda", attributes=("density",), progress=False)
 results["run"] = {"frames": summary["frames"], "particles": summary["particles"], "positions": d.positions().tolist()}
+# the CPU threads of each of the world's ranks (this node's cores shared by its ranks)
+results["cpu_threads"] = world.allgather(int(d.model.numerics.cpu_threads))
 
 if world.Get_rank() == 0:
     results_path.write_text(json.dumps(results, indent=1))

@@ -135,3 +135,9 @@ def test_cli_run_under_mpiexec_is_distributed(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count("summary") == 1  # rank 0 alone reports
     assert "ranks: 2" in done.stdout and (tmp_path / "cli.usdc").is_file()
+
+
+def test_ranks_on_one_node_share_its_cores(results):
+    from warpsph.options import available_cpus
+
+    assert results["cpu_threads"] == [max(1, available_cpus() // 4)] * 4

@@ -36,14 +36,24 @@ def world():
     return mpi().COMM_WORLD
 
 
-def local_rank(comm) -> int:
-    """This process's rank among the processes of ``comm`` on the same node (shared memory): the GPU it takes."""
+def _node(comm) -> tuple[int, int]:
+    """(rank, size) of this process among the processes of ``comm`` on the same node (shared memory)."""
     MPI = mpi()
     node = comm.Split_type(MPI.COMM_TYPE_SHARED)
     try:
-        return int(node.Get_rank())
+        return int(node.Get_rank()), int(node.Get_size())
     finally:
         node.Free()
+
+
+def local_rank(comm) -> int:
+    """This process's rank among the processes of ``comm`` on the same node (shared memory): the GPU it takes."""
+    return _node(comm)[0]
+
+
+def local_size(comm) -> int:
+    """The processes of ``comm`` on this node (they share its cores)."""
+    return _node(comm)[1]
 
 
 def rank_device(device, comm):

@@ -40,7 +40,7 @@ from ..control import Clock
 from ..diagnostics import guard as _guard
 from ..errors import CheckpointError, SimulationDiverged
 from ..model import Model
-from ..options import clamp_allowance
+from ..options import available_cpus, clamp_allowance
 from ..simulation import Simulation, check_frame_attributes, frame_count
 from ..solvers import solver_class
 from ..state import State
@@ -96,6 +96,9 @@ class DistributedSimulation:
             raise ValueError(f"rebalance_every must be an integer >= 0 (substeps; 0: never); got {rebalance_every!r}")
         self.rebalance_every = int(rebalance_every)
         wp_device = _comm.rank_device(device, self.comm)
+        if wp.get_device(wp_device).is_cpu and numerics.get("cpu_threads") is None:
+            # the node's cores shared by its ranks: more threads than cores only contend (Numerics.cpu_threads)
+            numerics["cpu_threads"] = max(1, available_cpus() // _comm.local_size(self.comm))
         full_model, full_state = builder.build(scene, device=wp_device, solver=solver, **numerics)
         self._setup(scene, full_model, full_state)
 
