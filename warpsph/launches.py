@@ -73,6 +73,11 @@ RANGES_PER_THREAD = 4
 _VALUE_TYPES = (int, float, bool)
 
 
+def split_ranges(threads: int, dim: int) -> int:
+    """The ranges a split launch of ``dim`` threads is cut into on ``threads`` host threads (1: not cut)."""
+    return min(threads * RANGES_PER_THREAD, int(dim) // MIN_SPLIT_THREADS) if threads > 1 else 1
+
+
 @dataclass(frozen=True)
 class Split:
     """How ``LaunchReplays.launch`` may cut a launch into ranges of threads (module docstring).
@@ -202,8 +207,8 @@ class LaunchReplays:
         tapes (``record_tape=False``), which replay under a tape too. ``split``: how the launch may be cut into
         ranges of threads run on ``threads`` host threads at once (module docstring); None: one range. Inside
         ``recording_launches`` every call is also logged."""
-        ranges = min(self.threads * RANGES_PER_THREAD, int(dim) // MIN_SPLIT_THREADS)
-        if split is not None and self.threads > 1 and ranges > 1 and not (taped and recording_tape() is not None):
+        ranges = split_ranges(self.threads, dim)
+        if split is not None and ranges > 1 and not (taped and recording_tape() is not None):
             run = self._split_command(kernel, int(dim), inputs, split, ranges)
         else:
             run = self._command(kernel, dim, inputs, taped)

@@ -36,8 +36,10 @@ from .boundary.sampling import lattice_step, wall_layers
 from .devices import resolve_device
 from .errors import SceneTooLarge
 from .flow.setup import fluid_capacity
+from .launches import split_ranges
 from .neighbours.grid import MAX_CELLS
 from .neighbours.neighbour_list import default_capacity, skin_list_capacity
+from .solvers.dfsph.kernels import RESIDUAL_PARTS
 from .options import Numerics
 from .sph.smoothing_kernels import lattice_kernel_sum
 
@@ -216,6 +218,9 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n
     if numerics.solver == "dfsph":
         dev["solver scratch"] = 32 * n + 40 * nb
+        ranges = split_ranges(getattr(numerics, "cpu_threads", None) or 1, n)
+        if ranges > 1:  # the residual's int64 parts, a copy per range after the first (warpsph.launches.Split)
+            dev[f"residual sums of {ranges} CPU thread ranges"] = 8 * RESIDUAL_PARTS * (ranges - 1)
         if numerics.gradient_cache and capacity:
             dev["gradient cache (12 B per list slot)"] = 12 * capacity * n
         dev["reordering scratch"] = 4 * n
