@@ -62,9 +62,10 @@ CUDA_BLOCK_DIM: int | None = None
 #: tests that compare the two)
 REPLAY_ON_CPU = True
 
-#: the fewest threads of a launch one host thread takes in a split launch: below about this many particles a
-#: range's work (about 1 us a particle in the neighbour passes) is not worth the hand-over to a pool thread
-MIN_SPLIT_THREADS = 64
+#: the fewest threads of a range in a split launch: a range costs about 40 us to hand over and replay (2 threads, 8
+#: ranges of a 2D pass at 3k particles: 1.26x slower than one thread), against about 0.2 us a particle in a 2D pass
+#: and 0.7 us in 3D (docs/performance.md#cpu-threads)
+MIN_SPLIT_THREADS = 2048
 
 #: ranges per host thread in a split launch: the host threads take ranges as they finish the last, so a range of
 #: costly particles (near walls, in a splash) delays the pass by a fraction of a thread's share

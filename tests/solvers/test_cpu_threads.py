@@ -24,7 +24,7 @@ SUBSTEPS = 30
 
 def dam_break(dim: int) -> ws.Scene:
     """A small dam break with walls: 2D 200 fluid particles, 3D about 360 (enough for 3 ranges of
-    ``launches.MIN_SPLIT_THREADS``)."""
+    ``TEST_MIN_SPLIT_THREADS``)."""
     if dim == 2:
         scene = ws.Scene(dim=2, spacing=0.01, kinematic_viscosity=1e-6)
         scene.add_tank((0.0, 0.0), (0.4, 0.3))
@@ -42,6 +42,17 @@ def channel() -> ws.Scene:
     scene.add_tank((0.0, 0.0), (0.24, 0.03))
     scene.add_fluid_block((0.0, 0.0), (0.24, 0.03))
     return scene
+
+
+#: the fewest threads per range in these tests: the scenes are small (a few hundred particles, for speed), and the
+#: split's bits, not its speed, are what is tested
+TEST_MIN_SPLIT_THREADS = 64
+
+
+@pytest.fixture(autouse=True)
+def small_ranges(monkeypatch):
+    """Lets the small scenes split into several ranges (``launches.MIN_SPLIT_THREADS`` is set for speed)."""
+    monkeypatch.setattr(launches, "MIN_SPLIT_THREADS", TEST_MIN_SPLIT_THREADS)
 
 
 @pytest.fixture

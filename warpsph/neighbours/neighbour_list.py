@@ -506,6 +506,8 @@ class NeighbourList:
             #: (1,): 1 when some particle has moved more than skin/2 since the last build (``flag_displaced``):
             #: the build's gate
             self.rebuild = wp.zeros(1, dtype=wp.float32, device=device)
+            self._host_device = wp.get_device(device)
+            self._host_flag = self.rebuild.numpy() if self._host_device.is_cpu else None  # a view on the CPU
             self._filter = make_filter_kernel(cfg)
         self.device = device
         # the build's launches, replayed from records on the CPU, the scans split over Numerics.cpu_threads
@@ -551,10 +553,14 @@ class NeighbourList:
         self.rebuild.zero_()
         launch(flag_displaced, n, [positions, self.reference_positions, (0.5 * self.skin) ** 2, self.rebuild],
                taped=False)
-        launch(self._kernel, n, [*grids, self.support_radius + self.skin, self.wall_cells, self.skin_entries,
-                                 self.skin_fluid_counts,
-                                 self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
-                                 self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
+        # on the CPU the flag is host memory: a substep without a rebuild skips the gated launch (its threads would all
+        # return at the gate) unless a graph is being captured, which must hold the launch for the replays to come
+        if not (self._host_flag is not None and not self._host_device.is_capturing
+                and self._host_flag[0] <= 0.0):
+            launch(self._kernel, n, [*grids, self.support_radius + self.skin, self.wall_cells, self.skin_entries,
+                                     self.skin_fluid_counts,
+                                     self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
+                                     self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
         launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self.support_radius,
                                  self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
                                  self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,
