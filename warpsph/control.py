@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import warp as wp
 
+from .checks import check_positive
+
 
 @wp.struct
 class CoefficientArrays:
@@ -94,6 +96,35 @@ class Clock:
         (Repeated float64 additions; ``set_end_time(start + k / fps)`` hits frame times exactly.)"""
         wp.launch(_advance_end_time, dim=1, device=self.device, inputs=[float(duration), self.time, self.end_time,
                                                                         self.running])
+
+
+class ClockReadings:
+    """The host readings of a driver's ``clock`` (a ``Clock``) and ``advance`` by a duration: shared by
+    ``Simulation`` and ``DistributedSimulation``, which define ``advance_to``."""
+
+    clock: Clock
+
+    @property
+    def time(self) -> float:
+        """Simulated time in s."""
+        return float(self.clock.time.numpy()[0])
+
+    @property
+    def substeps(self) -> int:
+        """Substeps taken so far."""
+        return int(self.clock.substeps.numpy()[0])
+
+    @property
+    def last_dt(self) -> float:
+        """The last CFL time step in s (before clipping to a frame's end)."""
+        return float(self.clock.cfl_dt.numpy()[0])
+
+    def advance(self, duration: float) -> None:
+        """Advances ``duration`` s of physical time in CFL substeps, ending exactly at time + duration."""
+        self.advance_to(self.time + check_positive("duration", duration, "s"))
+
+    def advance_to(self, end_time: float) -> None:
+        raise NotImplementedError
 
 
 @wp.kernel

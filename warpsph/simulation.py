@@ -14,7 +14,7 @@ import warp as wp
 from . import builder
 from .boundary import moving as _moving
 from .checks import check_choice, check_non_negative, check_positive, is_number, user_stacklevel
-from .control import Clock
+from .control import Clock, ClockReadings
 from .description import SceneDescription, as_vec3
 from .devices import resolve_device
 from .diagnostics import forces as _forces
@@ -74,7 +74,7 @@ def check_frame_attributes(attributes) -> tuple:
                          f"{attributes!r}")
     return names
 
-class Simulation:
+class Simulation(ClockReadings):
     """A built scene: a ``Model``, two ``State``s stepped back and forth, a solver and a device clock.
 
     Attributes:
@@ -229,16 +229,6 @@ class Simulation:
 
     # ---- time -----------------------------------------------------------------------------------------------
     @property
-    def time(self) -> float:
-        """Simulated time in s."""
-        return float(self.clock.time.numpy()[0])
-
-    @property
-    def substeps(self) -> int:
-        """Substeps taken so far."""
-        return int(self.clock.substeps.numpy()[0])
-
-    @property
     def fluid_count(self) -> int:
         """The fluid particles now (with emitters, sinks or open sides it changes at batch boundaries)."""
         return self.state.particle_count
@@ -254,21 +244,11 @@ class Simulation:
         """Particles the safety clamp moved back into the tank since the start (0 in a healthy run)."""
         return int(self.solver.clamp_count.numpy()[0])
 
-    @property
-    def last_dt(self) -> float:
-        """The last CFL time step in s (before clipping to a frame's end)."""
-        return float(self.clock.cfl_dt.numpy()[0])
-
     def solver_iterations(self) -> dict:
         """Pressure-solver iteration statistics (DFSPH: totals since the start, largest single solve, last residuals;
         see ``DFSPHSolver.iteration_stats``); an empty dict for WCSPH, which does not iterate."""
         stats = getattr(self.solver, "iteration_stats", None)
         return stats() if stats is not None else {}
-
-    def advance(self, duration: float) -> None:
-        """Advances ``duration`` s of physical time in CFL substeps, ending exactly at time + duration."""
-        duration = check_positive("duration", duration, "s")
-        self.advance_to(self.time + duration)
 
     def advance_to(self, end_time: float) -> None:
         """Advances to the absolute time ``end_time`` (s), hit exactly; ``end_time`` equal to the current time is a

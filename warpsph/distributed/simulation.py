@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 from .. import builder
-from ..control import Clock
+from ..control import Clock, ClockReadings
 from ..diagnostics import guard as _guard
 from ..errors import CheckpointError, SimulationDiverged
 from ..model import Model
@@ -57,7 +57,7 @@ MANIFEST_VERSION = 1
 CAPACITY_FACTOR = 1.25
 
 
-class DistributedSimulation:
+class DistributedSimulation(ClockReadings):
     """A scene stepped by the ranks of an MPI communicator (``mpiexec -n K python script.py``).
 
     Every rank calls every method (each one is collective); results that are arrays are returned on every rank
@@ -274,19 +274,6 @@ class DistributedSimulation:
 
     # ---- time ------------------------------------------------------------------------------------------------
     @property
-    def time(self) -> float:
-        """Simulated time in s."""
-        return float(self.clock.time.numpy()[0])
-
-    @property
-    def substeps(self) -> int:
-        return int(self.clock.substeps.numpy()[0])
-
-    @property
-    def last_dt(self) -> float:
-        return float(self.clock.cfl_dt.numpy()[0])
-
-    @property
     def fluid_count(self) -> int:
         """The fluid particles of all ranks."""
         return self.global_count
@@ -304,12 +291,6 @@ class DistributedSimulation:
     def clamped_count(self) -> int:
         """Particles the safety clamp moved back into the tank since the start, over all ranks."""
         return int(self.comm.allreduce(int(self.solver.clamp_count.numpy()[0])))
-
-    def advance(self, duration: float) -> None:
-        """Advances ``duration`` s (> 0) in CFL substeps."""
-        if not (math.isfinite(duration) and duration > 0.0):
-            raise ValueError(f"duration must be a positive time in s; got {duration!r}")
-        self.advance_to(self.time + duration)
 
     def advance_to(self, end_time: float) -> None:
         """Advances every rank to the absolute time ``end_time`` (s), hit exactly (as ``Simulation.advance_to``)."""
