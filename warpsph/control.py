@@ -8,11 +8,13 @@ never recompiles, a captured CUDA graph reads its current value and ``wp.Tape`` 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import warp as wp
 
 from .checks import check_positive
+from .errors import SimulationDiverged
 
 
 @wp.struct
@@ -125,6 +127,14 @@ class ClockReadings:
 
     def advance_to(self, end_time: float) -> None:
         raise NotImplementedError
+
+    def _check_time_step(self, now: float, dt: float, stepped: bool) -> None:
+        """``SimulationDiverged`` if the clock's time ``now`` or CFL step ``dt`` (s) is not finite, or ``dt`` fell
+        below ``self.min_dt`` (dt = 0 is the clock before its first substep; after one, ``stepped``, a collapse)."""
+        if not (math.isfinite(now) and math.isfinite(dt)) or (0.0 < dt or stepped) and dt < self.min_dt:
+            raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time step "
+                                     f"became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, a larger c0 "
+                                     f"or alpha", time=now, frame=self.frame, quantity="time step")
 
 
 @wp.kernel

@@ -320,10 +320,7 @@ class Simulation(ClockReadings):
             while True:
                 now, dt = self.time, self.last_dt
                 # checked before the end test too, so a step that collapsed in a frame's last batch stops that frame
-                if not (math.isfinite(now) and math.isfinite(dt)) or (0.0 < dt or stepped) and dt < self.min_dt:
-                    raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time "
-                                             f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
-                                             f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
+                self._check_time_step(now, dt, stepped)
                 stop = end_time
                 if flow is not None:  # removal and emission at the boundary; a batch ends at the next emission
                     stop = flow.at_boundary(self, now, end_time)

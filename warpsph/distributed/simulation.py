@@ -304,10 +304,7 @@ class DistributedSimulation(ClockReadings):
         with wp.ScopedDevice(self.device):
             while True:
                 now, dt = self.time, self.last_dt
-                if not (math.isfinite(now) and math.isfinite(dt)) or (0.0 < dt or stepped) and dt < self.min_dt:
-                    raise SimulationDiverged(f"simulation diverged at t = {now:.6g} s (frame {self.frame}): the time "
-                                             f"step became {dt:.3g} s (limit {self.min_dt:.3g} s); try a smaller cfl, "
-                                             f"a larger c0 or alpha", time=now, frame=self.frame, quantity="time step")
+                self._check_time_step(now, dt, stepped)
                 if now >= end_time:
                     return
                 self._substep()
