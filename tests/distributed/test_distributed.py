@@ -141,3 +141,12 @@ def test_ranks_on_one_node_share_its_cores(results):
     from warpsph.options import available_cpus
 
     assert results["cpu_threads"] == [max(1, available_cpus() // 4)] * 4
+
+
+def test_info_under_mpiexec_reports_each_rank_and_its_device(tmp_path):
+    command = [MPIEXEC, "-n", "2", sys.executable, "-m", "warpsph", "info"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for rank in (0, 1):
+        assert f"rank {rank} of 2" in done.stdout, done.stdout
+    assert "--device cuda ->" in done.stdout
