@@ -18,6 +18,8 @@ a send buffer, a copy to the host, and a copy from a pinned host buffer back int
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import warp as wp
 
@@ -85,14 +87,8 @@ def write(array: wp.array, values: np.ndarray, offset: int = 0) -> None:
 
 
 @wp.kernel
-def _gather_float(source: wp.array(dtype=wp.float32), index: wp.array(dtype=wp.int32),
-                  out: wp.array(dtype=wp.float32)):
-    k = wp.tid()
-    out[k] = source[index[k]]
-
-
-@wp.kernel
-def _gather_vec3(source: wp.array(dtype=wp.vec3), index: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.vec3)):
+def _gather(source: wp.array(dtype=Any), index: wp.array(dtype=wp.int32), out: wp.array(dtype=Any)):
+    """out[k] = source[index[k]] (float32 or vec3 per-particle values)."""
     k = wp.tid()
     out[k] = source[index[k]]
 
@@ -125,33 +121,28 @@ class GhostExchange:
         self.owned_count = 0
         self.global_count = 0
         self.send_index = wp.zeros(0, dtype=wp.int32, device=device)
-        self._send_host = np.zeros(0, dtype=np.int64)
         self.send_counts = np.zeros(self.ranks, dtype=np.int64)
         self.received_counts = np.zeros(self.ranks, dtype=np.int64)
         self.bytes_sent = 0
-        self._buffers = {}  # (dtype, size) -> gather buffer on the device
+        self._buffers = {}  # dtype -> gather buffer on the device, grown to the largest send list seen
 
     def set_lists(self, owned_count: int, global_count: int, send_slots: np.ndarray, send_counts, received_counts):
         """The substep's lists: ``send_slots`` ((S,) owned slots, grouped by destination), counts per rank."""
         self.owned_count = int(owned_count)
         self.global_count = int(global_count)
-        self._send_host = np.asarray(send_slots, dtype=np.int64)
-        self.send_index = wp.array(self._send_host.astype(np.int32), dtype=wp.int32, device=self.device)
+        self.send_index = wp.array(np.asarray(send_slots, dtype=np.int32), dtype=wp.int32, device=self.device)
         self.send_counts = np.asarray(send_counts, dtype=np.int64)
         self.received_counts = np.asarray(received_counts, dtype=np.int64)
 
     def _gathered(self, array: wp.array) -> np.ndarray:
-        """The values of ``array`` at the send slots, on the host ((S,) or (S, 3))."""
-        if array.device.is_cpu:
-            return array.numpy()[self._send_host]
+        """The values of ``array`` at the send slots, on the host ((S,) or (S, 3)): gathered on the device into a
+        buffer kept per dtype (the send lists change size every substep), then copied out."""
         size = self.send_index.shape[0]
-        key = (array.dtype, size)
-        buffer = self._buffers.get(key)
-        if buffer is None:
-            buffer = self._buffers[key] = wp.empty(size, dtype=array.dtype, device=self.device)
-        kernel = _gather_vec3 if array.dtype == wp.vec3 else _gather_float
-        wp.launch(kernel, dim=size, device=self.device, inputs=[array, self.send_index, buffer])
-        return buffer.numpy()
+        buffer = self._buffers.get(array.dtype)
+        if buffer is None or buffer.shape[0] < size:
+            buffer = self._buffers[array.dtype] = wp.empty(max(size, 1), dtype=array.dtype, device=self.device)
+        wp.launch(_gather, dim=size, device=self.device, inputs=[array, self.send_index, buffer])
+        return np.array(buffer[:size].numpy())  # a copy: the next array of this dtype reuses the buffer
 
     def ghosts(self, *arrays) -> None:
         """Each array's (float32 or vec3, local slots) ghost slots [owned_count, owned_count + ghosts) get the values
