@@ -442,22 +442,10 @@ class Simulation(ClockReadings):
         """The divergence guard: raises ``SimulationDiverged`` naming the time, frame and quantity if any particle
         has a non-finite position or velocity, a speed above ``speed_limit`` (m/s) or left the tank and its walls."""
         m = self.model
-        self._guard_flags.zero_()
-        self._guard_speed.zero_()
-        if m.domain_lower is not None:
-            pad = (m.support_radius + m.spacing)
-            lo = wp.vec3(*[m.domain_lower[a] - (pad if a < m.dim else 1.0) for a in range(3)])
-            hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
-        else:
-            lo = hi = wp.vec3(0.0)
-        wp.launch(_guard.check_particles, dim=self.fluid_count, device=m.device,
-                  inputs=[self.state.positions, self.state.velocities, float(self.speed_limit),
-                          float(self.speed_growth), self.clock.time, lo, hi, int(m.domain_lower is not None),
-                          self._guard_flags, self._guard_speed])
         neighbours = getattr(self.solver, "neighbours", None)  # the per-step neighbour list (Numerics.neighbour_list)
-        if neighbours is not None:
-            wp.launch(_guard.check_neighbour_overflow, dim=1, device=m.device,
-                      inputs=[neighbours.overflow, self._guard_flags])
+        box = _guard.launch_particle_checks(m, self.state.positions, self.state.velocities, self.fluid_count,
+                                            self.speed_limit, self.speed_growth, self.clock.time, neighbours,
+                                            self._guard_flags, self._guard_speed)
         if m.numerics.clamp_policy == "diverge":
             wp.launch(_guard.check_clamps, dim=1, device=m.device,
                       inputs=[self.solver.clamp_count, clamp_allowance(self.fluid_count), self._guard_flags])
@@ -480,8 +468,7 @@ class Simulation(ClockReadings):
             quantity = failed[0]
             t = self.time
             limit = self.speed_limit + self.speed_growth * t
-            details, which = _guard.describe_failures(self.state, flags, limit, lo if m.domain_lower is not None
-                                                      else None, hi, m.dim)
+            details, which = _guard.describe_failures(self.state, flags, limit, *(box or (None, None)), m.dim)
             hint = f" Particles: {which}." if which else ""
             if flags & _guard.CLAMPED:
                 clamped = self.clamped_count

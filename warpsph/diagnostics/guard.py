@@ -90,6 +90,30 @@ def check_particles(
                 wp.atomic_or(flags, 0, ESCAPED)
 
 
+def launch_particle_checks(model, positions, velocities, count: int, speed_limit: float, speed_growth: float,
+                           time, neighbours, flags, worst_speed):
+    """The guard's checks of ``count`` particles (``check_particles``: finite, below the speed limit at ``time``,
+    inside the tank grown by h + dx) and of the neighbour list's overflow (``neighbours``: a ``NeighbourList`` or
+    None), OR-ed into ``flags`` and with the largest speed into ``worst_speed`` (both zeroed here). Returns the box
+    checked ((lower, upper) wp.vec3 in m, or None without a tank)."""
+    m = model
+    flags.zero_()
+    worst_speed.zero_()
+    box = None
+    lo = hi = wp.vec3(0.0)
+    if m.domain_lower is not None:
+        pad = m.support_radius + m.spacing
+        lo = wp.vec3(*[m.domain_lower[a] - (pad if a < m.dim else 1.0) for a in range(3)])
+        hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
+        box = (lo, hi)
+    wp.launch(check_particles, dim=count, device=m.device,
+              inputs=[positions, velocities, float(speed_limit), float(speed_growth), time, lo, hi,
+                      int(box is not None), flags, worst_speed])
+    if neighbours is not None:
+        wp.launch(check_neighbour_overflow, dim=1, device=m.device, inputs=[neighbours.overflow, flags])
+    return box
+
+
 @wp.kernel
 def count_outside(
     positions: wp.array(dtype=wp.vec3),  # m, (N,)

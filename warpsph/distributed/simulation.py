@@ -25,8 +25,10 @@ exchange points and the limits.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import operator
 import os
 import pathlib
 import time as _time
@@ -326,34 +328,22 @@ class DistributedSimulation(ClockReadings):
         """The divergence guard over the owned particles, its flags combined over all ranks (as
         ``Simulation.check_divergence``): every rank raises ``SimulationDiverged`` if one found a failure."""
         m = self.model
-        n = self.owned_count
         s = self._states[0]
-        flags, worst = self._flags, self._worst_speed
-        flags.zero_()
-        worst.zero_()
-        if m.domain_lower is not None:
-            pad = m.support_radius + m.spacing
-            lo = wp.vec3(*[m.domain_lower[a] - (pad if a < m.dim else 1.0) for a in range(3)])
-            hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
-        else:
-            lo = hi = wp.vec3(0.0)
-        wp.launch(_guard.check_particles, dim=n, device=m.device,
-                  inputs=[s.positions, s.velocities, float(self.speed_limit), float(self.speed_growth),
-                          self.clock.time, lo, hi, int(m.domain_lower is not None), flags, worst])
-        neighbours = getattr(self.solver, "neighbours", None)
-        if neighbours is not None:
-            wp.launch(_guard.check_neighbour_overflow, dim=1, device=m.device, inputs=[neighbours.overflow, flags])
-        local = int(flags.numpy()[0])
-        MPI = _comm.mpi()
-        clamped = int(self.comm.allreduce(int(self.solver.clamp_count.numpy()[0])))
-        if m.numerics.clamp_policy == "diverge" and clamped > clamp_allowance(self.global_count):
-            local |= _guard.CLAMPED
-        every = int(self.comm.allreduce(local, op=MPI.BOR))
-        speed = float(self.comm.allreduce(float(worst.numpy()[0]), op=MPI.MAX))
+        _guard.launch_particle_checks(m, s.positions, s.velocities, self.owned_count, self.speed_limit,
+                                      self.speed_growth, self.clock.time, getattr(self.solver, "neighbours", None),
+                                      self._flags, self._worst_speed)
+        # one collective: every rank's (flags, largest speed, clamp count)
+        rows = self.comm.allgather((int(self._flags.numpy()[0]), float(self._worst_speed.numpy()[0]),
+                                    int(self.solver.clamp_count.numpy()[0])))
+        clamped = m.numerics.clamp_policy == "diverge" and \
+            sum(row[2] for row in rows) > clamp_allowance(self.global_count)
+        flags = [row[0] | (_guard.CLAMPED if clamped else 0) for row in rows]
+        every = functools.reduce(operator.or_, flags)
+        speed = max(row[1] for row in rows)
         if not every:
             return
         failed = [name for bit, name in _guard.QUANTITY_NAMES.items() if every & bit]
-        ranks = [r for r, f in enumerate(self.comm.allgather(local)) if f]
+        ranks = [r for r, f in enumerate(flags) if f]
         t = self.time
         limit = self.speed_limit + self.speed_growth * t
         raise SimulationDiverged(
