@@ -81,19 +81,39 @@ def split_ranges(threads: int, dim: int) -> int:
 
 @dataclass(frozen=True)
 class Split:
-    """How ``LaunchReplays.launch`` may cut a launch into ranges of threads (module docstring).
+    """How ``LaunchReplays.launch`` may cut a launch into ranges of threads (module docstring), by the names of the
+    kernel's arguments (their positions are read from the kernel's signature, so an argument added before them
+    cannot shift them).
 
     Attributes:
-        first: index among the inputs of the range's first thread: a ``wp.struct`` with an int field ``first``
-            (the engine's ``Neighbours``: a copy per range) or an int argument (replaced per range); the kernel's
-            thread ``wp.tid()`` works on ``first + wp.tid()``
-        maxima: indices of the arrays the kernel ``wp.atomic_max``-es into
-        sums: indices of the integer arrays the kernel ``wp.atomic_add``-s into
+        first: the argument carrying the range's first thread: a ``wp.struct`` with an int field ``first`` (the
+            engine's ``Neighbours``: a copy per range) or an int (replaced per range); the kernel's thread
+            ``wp.tid()`` works on ``first + wp.tid()``
+        maxima: the arrays the kernel ``wp.atomic_max``-es into
+        sums: the integer arrays the kernel ``wp.atomic_add``-s into
     """
 
-    first: int
-    maxima: tuple[int, ...] = ()
-    sums: tuple[int, ...] = ()
+    first: str
+    maxima: tuple[str, ...] = ()
+    sums: tuple[str, ...] = ()
+
+    def positions(self, kernel) -> tuple[int, tuple[int, ...], tuple[int, ...]]:
+        """(first, maxima, sums) as positions among ``kernel``'s arguments; a ValueError naming a missing one."""
+        return _split_positions(self, kernel)
+
+
+@functools.lru_cache(maxsize=None)
+def _split_positions(split: Split, kernel) -> tuple[int, tuple[int, ...], tuple[int, ...]]:
+    """``Split.positions``, once per split and kernel (a split launch asks at every launch)."""
+    labels = [arg.label for arg in kernel.adj.args]
+
+    def position(name: str) -> int:
+        if name not in labels:
+            raise ValueError(f"Split: kernel {kernel.key} has no argument {name!r} (its arguments: {labels})")
+        return labels.index(name)
+
+    return (position(split.first), tuple(position(n) for n in split.maxima),
+            tuple(position(n) for n in split.sums))
 
 
 _POOLS: dict = {}
@@ -250,21 +270,22 @@ class LaunchReplays:
         and ``threads - 1`` pool threads, each taking the next range not yet taken. Each range's record is made here,
         on the calling thread, so Warp loads the module before any range runs."""
         bounds = [dim * r // ranges for r in range(ranges + 1)]
+        first_index, maxima_indices, sums_indices = split.positions(kernel)
         # reduction input -> (the kernel's array, the private arrays of ranges 1, 2, ...), as numpy views
-        folds = {index: (self._view(inputs[index]), []) for index in (*split.maxima, *split.sums)}
+        folds = {index: (self._view(inputs[index]), []) for index in (*maxima_indices, *sums_indices)}
         runs, chunks = [], []
         for r in range(ranges):
             chunk = list(inputs)
             chunks.append(chunk)  # the run below keeps them: a record holds their pointers
-            chunk[split.first] = self._first(inputs[split.first], bounds[r])
+            chunk[first_index] = self._first(inputs[first_index], bounds[r])
             if r > 0:
                 for index, (_, privates) in folds.items():
                     private, view = self._private_array(inputs[index], r)
                     chunk[index] = private
                     privates.append(view)
             runs.append(self._command(kernel, bounds[r + 1] - bounds[r], chunk, False))
-        maxima = [folds[index] for index in split.maxima]
-        sums = [folds[index] for index in split.sums]
+        maxima = [folds[index] for index in maxima_indices]
+        sums = [folds[index] for index in sums_indices]
         helpers = min(self.threads, ranges) - 1
         pool = _pool(helpers)
         device = self.device

@@ -167,7 +167,7 @@ def test_split_reductions_equal_one_thread(threads):
     after the join, are those of the whole launch, and they start from the arrays' values (a launch adds to them)."""
     n = 20011  # prime: no thread count divides it
     values = wp.array(np.random.default_rng(1).random(n, dtype=np.float32), dtype=wp.float32, device="cpu")
-    split = launches.Split(first=0, maxima=(2,), sums=(3, 4))
+    split = launches.Split(first="first", maxima=("largest",), sums=("count", "total"))
 
     def reduce(t):
         replays = launches.LaunchReplays("cpu", threads=t)
@@ -244,3 +244,13 @@ def test_frame_graphs_keep_the_bits(solver):
 
     one, two = advanced(1), advanced(2)
     assert np.array_equal(one[0], two[0]) and np.array_equal(one[1], two[1]) and one[2] == two[2]
+
+
+def test_a_split_naming_a_missing_argument_is_refused():
+    values = wp.zeros(4096, dtype=wp.float32, device="cpu")
+    replays = launches.LaunchReplays("cpu", threads=2)
+    counters = [wp.zeros(1, dtype=wp.float32, device="cpu"), wp.zeros(1, dtype=wp.int32, device="cpu"),
+                wp.zeros(7, dtype=wp.int64, device="cpu")]
+    with pytest.raises(ValueError, match="no argument 'largest_speed'"):
+        replays.launch(_reduce, 4096, [0, values, *counters], split=launches.Split(first="first",
+                                                                                  maxima=("largest_speed",)))

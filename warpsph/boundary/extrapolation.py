@@ -262,7 +262,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
 
 #: how the gather splits over CPU threads (``warpsph.launches.Split``): by its ``Neighbours``, over the wall particles;
 #: it has no atomics. The scatter's float atomic adds are not split: their order sets the sums' rounding
-GATHER_SPLIT = Split(first=0)
+GATHER_SPLIT = Split(first="nb")
 
 
 class WallExtrapolation:

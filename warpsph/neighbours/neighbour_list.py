@@ -279,9 +279,9 @@ def store_counts(i: int, found: int, n_fluid: int, n_wall: int, capacity: int,
 
 
 #: how the build and the filter split over CPU threads (``warpsph.launches.Split``): the first sorted index is their
-#: last argument, ``overflow`` an atomic maximum; the build counter is written by thread 0 alone
-BUILD_SPLIT = Split(first=17, maxima=(12,))
-FILTER_SPLIT = Split(first=11, maxima=(10,))
+#: argument ``first``, ``overflow`` an atomic maximum; the build counter is written by thread 0 alone
+BUILD_SPLIT = Split(first="first", maxima=("overflow",))
+FILTER_SPLIT = Split(first="first", maxima=("overflow",))
 
 
 @functools.cache

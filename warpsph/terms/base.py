@@ -73,7 +73,7 @@ PREPASS_ARGUMENTS = (
 
 #: how a pre-pass splits over CPU threads (``warpsph.launches.Split``): by its ``Neighbours``; a pre-pass writes only
 #: its particle's fields (no atomics), so its ranges need no reduction
-PREPASS_SPLIT = Split(first=0)
+PREPASS_SPLIT = Split(first="nb")
 
 
 @wp.struct

@@ -35,13 +35,13 @@ RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
 #: residual pass took 0.83 ms, four times the correction pass over the same neighbours); the sum is the same integer
 RESIDUAL_PARTS = 1024
 
-#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``; argument positions of the kernels
-#: below): the ``Neighbours`` first, the source pass's residual parts (int64 adds), the non-pressure pass's two
+#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``, by the argument names of the
+#: kernels below): the ``Neighbours`` first, the source pass's residual parts (int64 adds), the non-pressure pass's two
 #: atomic maxima; the density-factor and correction passes write only their particle's values
-FACTOR_SPLIT = Split(first=0)
-SOURCE_SPLIT = Split(first=0, sums=(14,))
-CORRECTION_SPLIT = Split(first=0)
-NONPRESSURE_SPLIT = Split(first=0, maxima=(12, 13))
+FACTOR_SPLIT = Split(first="nb")
+SOURCE_SPLIT = Split(first="nb", sums=("residual_parts",))
+CORRECTION_SPLIT = Split(first="nb")
+NONPRESSURE_SPLIT = Split(first="nb", maxima=("max_speed", "max_acceleration"))
 
 
 def residual_cap(particle_count: int) -> float:

@@ -30,11 +30,11 @@ from ...terms.context import PairContext, context_filler, pair_context, with_fie
 from ..integration import make_drift
 
 
-#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``; argument positions of the kernels
-#: below): the ``Neighbours`` first, the acceleration pass's two atomic maxima, the drift's clamp counter
-DENSITY_SPLIT = Split(first=0)
-ACCELERATION_SPLIT = Split(first=0, maxima=(13, 14))
-CONTINUITY_SPLIT = Split(first=0, sums=(12,))
+#: how the neighbour passes split over CPU threads (``warpsph.launches.Split``, by the argument names of the
+#: kernels below): the ``Neighbours`` first, the acceleration pass's two atomic maxima, the drift's clamp counter
+DENSITY_SPLIT = Split(first="nb")
+ACCELERATION_SPLIT = Split(first="nb", maxima=("max_speed", "max_acceleration"))
+CONTINUITY_SPLIT = Split(first="nb", sums=("clamp_count",))
 
 
 @wp.struct
