@@ -62,10 +62,10 @@ CUDA_BLOCK_DIM: int | None = None
 #: tests that compare the two)
 REPLAY_ON_CPU = True
 
-#: the fewest threads of a range in a split launch: a range costs about 40 us to hand over and replay (2 threads, 8
-#: ranges of a 2D pass at 3k particles: 1.26x slower than one thread), against about 0.2 us a particle in a 2D pass
-#: and 0.7 us in 3D (docs/performance.md#cpu-threads)
-MIN_SPLIT_THREADS = 2048
+#: the fewest threads of a range in a split launch: below it the hand-over costs more than the range's work (about
+#: 0.2 us a particle in a 2D pass, 0.7 us in 3D): 2 threads against 1 with ranges of 64, a 2D dam break of 968
+#: particles 1.49x slower, 3D of 1000 0.88x (docs/performance.md#cpu-threads)
+MIN_SPLIT_THREADS = 1024
 
 #: ranges per host thread in a split launch: the host threads take ranges as they finish the last, so a range of
 #: costly particles (near walls, in a splash) delays the pass by a fraction of a thread's share
@@ -127,6 +127,15 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         if pool is None:
             pool = _POOLS[workers] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="warpsph-cpu")
         return pool
+
+
+def _record_key(kernel, dim: int, inputs: list):
+    """The key a launch's record is kept under (plain arrays by id, inline: the key costs about 1 us per argument
+    through ``_argument_key``), or None for a launch that is not replayed (``_NotReplayable``)."""
+    try:
+        return (kernel, dim, *[id(a) if type(a) is wp.array else _argument_key(a) for a in inputs])
+    except _NotReplayable:
+        return None
 
 
 class _NotReplayable(Exception):
@@ -249,26 +258,41 @@ class LaunchReplays:
             extra = {"block_dim": CUDA_BLOCK_DIM} if CUDA_BLOCK_DIM and self.device.is_cuda else {}
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
                                      record_tape=taped, **extra)
-        # plain arrays (most arguments) keyed inline: the key costs about 1 us per argument through the function
-        try:
-            key = (kernel, dim, *[id(a) if type(a) is wp.array else _argument_key(a) for a in inputs])
-        except _NotReplayable:
+        key = _record_key(kernel, dim, inputs)
+        if key is None:
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
                                      record_tape=taped)
         entry = self._records.get(key)
         if entry is None:
-            if len(self._records) >= self._most_records:
-                self._records.clear()
-                self._firsts.clear()
-                self._private.clear()
+            self._make_room()
             record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
             entry = self._records[key] = (record.launch, list(inputs))
         return entry[0]
 
+    def _make_room(self) -> None:
+        """Forgets every record (and the split launches' copies) once MAX_RECORDS of them are kept."""
+        if len(self._records) >= self._most_records:
+            self._records.clear()
+            self._firsts.clear()
+            self._private.clear()
+
     def _split_command(self, kernel, dim: int, inputs: list, split: Split, ranges: int):
         """The launch cut into ``ranges`` contiguous ranges of threads (``Split``), run at once by the calling thread
         and ``threads - 1`` pool threads, each taking the next range not yet taken. Each range's record is made here,
-        on the calling thread, so Warp loads the module before any range runs."""
+        on the calling thread, so Warp loads the module before any range runs. The run is kept with the records,
+        under the key of the whole launch: a pass launched again with the same arguments reuses it."""
+        key = _record_key(kernel, dim, inputs)
+        entry = None if key is None else self._records.get(("split", ranges, key))
+        if entry is not None:
+            return entry[0]
+        run = self._new_split_run(kernel, dim, inputs, split, ranges)
+        if key is not None:
+            self._make_room()
+            self._records[("split", ranges, key)] = (run, list(inputs))
+        return run
+
+    def _new_split_run(self, kernel, dim: int, inputs: list, split: Split, ranges: int):
+        """The callable of ``_split_command``: the ranges' records, their private reduction arrays and the folds."""
         bounds = [dim * r // ranges for r in range(ranges + 1)]
         first_index, maxima_indices, sums_indices = split.positions(kernel)
         # reduction input -> (the kernel's array, the private arrays of ranges 1, 2, ...), as numpy views
