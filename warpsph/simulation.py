@@ -61,6 +61,15 @@ def frame_count(duration: float, fps: float) -> int:
     return n
 
 
+def iterations_done(before: dict, after: dict) -> dict:
+    """"density"/"divergence" -> the pressure solves' iterations between two ``solver_iterations()`` readings
+    (DFSPH); {} for a solver that does not iterate."""
+    if not after:
+        return {}
+    return {name: after[f"{name}_iterations_total"] - before[f"{name}_iterations_total"]
+            for name in ("density", "divergence")}
+
+
 def check_frame_attributes(attributes) -> tuple:
     """``run``'s ``attributes``: a name or a sequence of names from ``FRAME_ATTRIBUTES``, each at most once."""
     names = (attributes,) if isinstance(attributes, str) else attributes
@@ -652,14 +661,11 @@ class Simulation(ClockReadings):
         if self._flow is not None:  # totals since the build
             summary.update(emitted_particles=self._flow.emitted_particles,
                            removed_particles=self._flow.removed_particles)
-        iterations = self.solver_iterations()
-        if iterations:
-            substeps = max(summary["substeps"], 1)
-            for name in ("density", "divergence"):
-                done = iterations[f"{name}_iterations_total"] - iterations0[f"{name}_iterations_total"]
-                summary[f"{name}_iterations"] = done
-                summary[f"{name}_iterations_per_substep"] = done / substeps
-                summary[f"frame_{name}_iterations"] = frame_iterations[name]
+        substeps = max(summary["substeps"], 1)
+        for name, done in iterations_done(iterations0, self.solver_iterations()).items():
+            summary[f"{name}_iterations"] = done
+            summary[f"{name}_iterations_per_substep"] = done / substeps
+            summary[f"frame_{name}_iterations"] = frame_iterations[name]
         return summary
 
     def _most_particles(self) -> int:
@@ -668,12 +674,11 @@ class Simulation(ClockReadings):
 
     def _iteration_note(self, iterations0: dict, steps0: int) -> str:
         """For the progress line: the pressure solvers' iterations per substep so far in this run (DFSPH)."""
-        now = self.solver_iterations()
-        if not now:
+        done = iterations_done(iterations0, self.solver_iterations())
+        if not done:
             return ""
         n = max(self.substeps - steps0, 1)
-        per = [(now[f"{k}_iterations_total"] - iterations0[f"{k}_iterations_total"]) / n for k in ("density", "divergence")]
-        return f"  iterations/substep {per[0]:.1f} + {per[1]:.1f}"
+        return f"  iterations/substep {done['density'] / n:.1f} + {done['divergence'] / n:.1f}"
 
     def _write_frame(self, writers, frame: int, attributes) -> None:
         s = self.state

@@ -95,6 +95,14 @@ for solver in cases.SOLVERS:
 d = DistributedSimulation(cases.dam_break_2d(), device="cpu", comm=world)
 summary = d.run(duration=0.01, fps=200.0, out=scratch / "run.usda", attributes=("density",), progress=False)
 results["run"] = {"frames": summary["frames"], "particles": summary["particles"], "positions": d.positions().tolist()}
+# a DFSPH run after an advance: its summary counts the iterations of the run alone
+d = DistributedSimulation(cases.dam_break_2d(), device="cpu", solver="dfsph", comm=world)
+d.advance_to(0.005)
+before = d.solver_iterations()["density_iterations_total"]
+summary = d.run(duration=0.01, fps=200.0, out=None, progress=False)
+results["dfsph_run"] = {"summary": summary["density_iterations"],
+                        "done": d.solver_iterations()["density_iterations_total"] - before, "before": before}
+
 # the CPU threads of each of the world's ranks (this node's cores shared by its ranks)
 results["cpu_threads"] = world.allgather(int(d.model.numerics.cpu_threads))
 

@@ -150,3 +150,9 @@ def test_info_under_mpiexec_reports_each_rank_and_its_device(tmp_path):
     for rank in (0, 1):
         assert f"rank {rank} of 2" in done.stdout, done.stdout
     assert "--device cuda ->" in done.stdout
+
+
+def test_a_runs_summary_counts_the_iterations_of_that_run(results):
+    row = results["dfsph_run"]
+    assert row["before"] > 0 and row["done"] > 0
+    assert row["summary"] == row["done"]

@@ -31,6 +31,7 @@ import math
 import operator
 import os
 import pathlib
+import sys
 import time as _time
 import types
 
@@ -43,7 +44,7 @@ from ..diagnostics import guard as _guard
 from ..errors import CheckpointError, SimulationDiverged
 from ..model import Model
 from ..options import available_cpus, clamp_allowance
-from ..simulation import Simulation, check_frame_attributes, frame_count
+from ..simulation import Simulation, check_frame_attributes, frame_count, iterations_done
 from ..solvers import solver_class
 from ..state import State
 from ..version import __version__
@@ -421,7 +422,7 @@ class DistributedSimulation(ClockReadings):
         error = self.comm.bcast(error if error is None or self.rank == 0 else None, root=0)
         if error is not None:
             raise error if self.rank == 0 else ValueError(f"run: rank 0 could not open {out!r}: {error}")
-        start, wall0, steps0 = self.time, _time.perf_counter(), self.substeps
+        start, wall0, steps0, iterations0 = self.time, _time.perf_counter(), self.substeps, self.solver_iterations()
         frame_substeps = []
         try:
             for frame in range(n_frames + 1):
@@ -434,7 +435,7 @@ class DistributedSimulation(ClockReadings):
                     self._write_frame(writer, frame, attributes)
                 if progress and self.rank == 0:
                     print(f"frame {frame}/{n_frames}  t = {self.time:.4g} s  substeps {self.substeps - steps0}",
-                          file=__import__("sys").stderr)
+                          file=sys.stderr)
         finally:
             if writer is not None:
                 writer.close()
@@ -445,12 +446,10 @@ class DistributedSimulation(ClockReadings):
                    "obstacle_penetrations": 0, "device": str(self.device), "frame_graphs": False,
                    "frame_substeps": frame_substeps, "ranks": self.ranks, "migrated": self.migrated,
                    "rebalances": self.rebalances, "bytes_exchanged": self.bytes_exchanged}
-        stats = self.solver_iterations()
-        if stats:
-            substeps = max(summary["substeps"], 1)
-            for name in ("density", "divergence"):
-                summary[f"{name}_iterations"] = stats[f"{name}_iterations_total"]
-                summary[f"{name}_iterations_per_substep"] = stats[f"{name}_iterations_total"] / substeps
+        substeps = max(summary["substeps"], 1)
+        for name, done in iterations_done(iterations0, self.solver_iterations()).items():  # in this run, as Simulation
+            summary[f"{name}_iterations"] = done
+            summary[f"{name}_iterations_per_substep"] = done / substeps
         return summary
 
     def _write_frame(self, writer, frame: int, attributes) -> None:
