@@ -54,7 +54,10 @@ class Solver:
         device = model.device
         self.external_accelerations = wp.zeros(0, dtype=wp.vec3, device=device)
         self.clamp_count = wp.zeros(1, dtype=wp.int32, device=device)
-        self._launches = LaunchReplays(device)  # the step's launches, replayed from records on the CPU
+        #: host threads the CPU's neighbour passes split over (Numerics.cpu_threads; 1 on CUDA, where it does not act)
+        self.cpu_threads = getattr(model.numerics, "cpu_threads", None) or 1
+        # the step's launches, replayed from records on the CPU and split over cpu_threads (warpsph.launches)
+        self._launches = LaunchReplays(device, threads=self.cpu_threads)
         self.exchange = None
 
     def _owned_count(self, state) -> int:

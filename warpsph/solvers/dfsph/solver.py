@@ -80,7 +80,7 @@ from ...boundary.extrapolation import WallExtrapolation
 from ...boundary.moving import advance_time
 from ...boundary.walls import make_walls
 from ...control import Clock
-from ...launches import LaunchReplays, recording_tape
+from ...launches import recording_tape
 from ...model import Model
 from ...neighbours.search import NeighbourSearch
 from ...sph.time_step import make_displacement_time_step_kernel
@@ -175,9 +175,6 @@ class DFSPHSolver(Solver):
         if cfg.solver != "dfsph":
             raise ValueError(f"DFSPHSolver needs a model built with solver='dfsph'; got {cfg.solver!r}")
         N = self.particle_count
-        threads = n.cpu_threads or 1
-        # the neighbour passes split over Numerics.cpu_threads host threads on the CPU (warpsph.launches)
-        self._launches = LaunchReplays(device, threads=threads)
         self.wall_factor = WALL_PRESSURE_FACTORS[n.wall_pressure]
 
         def zeros(shape, dtype):
@@ -218,7 +215,8 @@ class DFSPHSolver(Solver):
         # 5a: the walls' mirrored no-slip velocity (Adami et al. 2012), the Shepard average of the fluid's velocities
         # around each wall particle (warpsph.boundary.extrapolation) without its pressure sums
         nb = model.boundary_count if cfg.mirrored_wall_velocity else 0
-        self._walls = (WallExtrapolation(cfg, nb, device, pressures=False, motion=model.moving, threads=threads)
+        self._walls = (WallExtrapolation(cfg, nb, device, pressures=False, motion=model.moving,
+                                         threads=self.cpu_threads)
                        if nb else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves

@@ -33,7 +33,7 @@ from ...boundary.extrapolation import WallExtrapolation
 from ...boundary.moving import advance_time
 from ...boundary.walls import make_walls
 from ...control import Clock
-from ...launches import LaunchReplays, recording_tape
+from ...launches import recording_tape
 from ...model import Model
 from ...neighbours.search import NeighbourSearch
 from ...sph.state_equations import density_at_pressure
@@ -127,15 +127,13 @@ class WCSPHSolver(Solver):
         super().__init__(model, particle_count)
         device = model.device
         cfg = model.config
-        threads = model.numerics.cpu_threads or 1
-        # the neighbour passes split over Numerics.cpu_threads host threads on the CPU (warpsph.launches)
-        self._launches = LaunchReplays(device, threads=threads)
         self.scratch = StepScratch(model, self.particle_count)
         continuity = cfg.density == "continuity"
         self._density_kernel = make_density_kernel(cfg)
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
-        self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving, threads=threads)
+        self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving,
+                                        threads=self.cpu_threads)
                        if model.boundary_count else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves
