@@ -138,21 +138,22 @@ def test_every_option_is_documented_where_it_is_declared():
 def test_a_checkpoint_of_the_flat_numerics_loads_and_continues_as_it_did(solver):
     """A version-4 checkpoint written by warpsph 0.1.0 with the flat Numerics (an obstacle; DFSPH with a Verlet
     skin) loads with the grouped options and continues as the code that wrote it did (its continuation by 0.02 s is
-    stored beside it): DFSPH bit for bit; WCSPH within float32 rounding, because its continuity density is now
-    summed with a carry (``State.density_carry``), which moves results by a few ulps (here: positions by 1.5e-8 m,
-    velocities by 2e-6 m/s after 204 substeps; bounds 1e-5 dx and 1e-5 sqrt(2 g H))."""
+    stored beside it), within float32 rounding: its masses rho V0 are read as rho dx^dim for the lattice-normalised
+    kernel (the same dynamics, other roundings), and WCSPH's continuity density is now summed with a carry
+    (``State.density_carry``); each moves results by a few ulps. Bounds: WCSPH 1e-5 dx and 1e-5 sqrt(2 g H); DFSPH,
+    whose iterative solves amplify rounding (the stored file with its positions moved by one part in 1e7 continues
+    1.4-2.2e-5 dx and 0.7-1.2e-4 m/s away from its stored continuation after these 23 substeps), 1e-4 dx and
+    5e-4 sqrt(2 g H)."""
     sim = ws.Simulation.load(DATA / f"checkpoint_v4_{solver}.npz", device="cpu")
     assert sim.model.config.solver == solver and sim.scene.obstacles
     sim.advance(0.02)
     with np.load(DATA / "checkpoint_v4_continuations.npz") as stored:
         assert sim.substeps == int(stored[f"{solver}/substeps"])
         positions, velocities = stored[f"{solver}/positions"], stored[f"{solver}/velocities"]
-    if solver == "dfsph":
-        np.testing.assert_array_equal(sim.positions(), positions)
-        np.testing.assert_array_equal(sim.velocities(), velocities)
-    else:
-        np.testing.assert_allclose(sim.positions(), positions, rtol=0.0, atol=1e-5 * sim.model.spacing)
-        np.testing.assert_allclose(sim.velocities(), velocities, rtol=0.0, atol=1e-5 * 2.0)  # sqrt(2 g 0.2 m) ~ 2
+    bound = 1e-5 if solver == "wcsph" else 1e-4
+    np.testing.assert_allclose(sim.positions(), positions, rtol=0.0, atol=bound * sim.model.spacing)
+    bound = 1e-5 if solver == "wcsph" else 5e-4
+    np.testing.assert_allclose(sim.velocities(), velocities, rtol=0.0, atol=bound * 2.0)  # sqrt(2 g 0.2 m) ~ 2
 
 
 def test_device_none_follows_warps_current_device():

@@ -22,13 +22,13 @@ from .simulation import Simulation
 from .solver_config import SolverConfig
 from .solvers.dfsph.solver import DFSPHSolver
 from .solvers.wcsph.solver import StepScratch, WCSPHSolver
-from .sph.smoothing_kernels import KERNEL_NAMES, KernelFunctions, kernel_functions
+from .sph.smoothing_kernels import KERNEL_NAMES, KernelFunctions, kernel_functions, lattice_normalisation
 from .state import State
 from .surface import SurfaceOptions, SurfaceReconstructor, reconstruct_surface
 from .version import __version__
 
 __all__ = ["Scene", "Simulation", "Model", "State", "Coefficients", "WCSPHSolver", "DFSPHSolver", "StepScratch", "Clock", "Numerics",
-           "SolverConfig", "SimulationDiverged", "CheckpointError", "kernel_functions", "KernelFunctions", "KERNEL_NAMES",
+           "SolverConfig", "SimulationDiverged", "CheckpointError", "kernel_functions", "lattice_normalisation", "KernelFunctions", "KERNEL_NAMES",
            "neighbour_functions", "NeighbourFunctions", "periodic_image_shifts", "__version__",
            "CacheWriteError", "SurfaceMesh", "UsdCacheWriter", "reconstruct_surface", "SurfaceOptions",
            "SurfaceReconstructor", "preview_cache", "read_mesh", "write_mesh", "SceneTooLarge", "MemoryEstimate",

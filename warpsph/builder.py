@@ -31,8 +31,8 @@ from .solver_config import SolverConfig
 from .solvers import solver_class
 from .sph.smoothing_kernels import (
     lattice_gradient_moment,
-    lattice_kernel_sum,
     lattice_laplacian_moment,
+    lattice_normalisation,
 )
 from .sph.state_equations import stiffness_from_speed_of_sound
 from .state import State
@@ -146,7 +146,10 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
                 raise ValueError(f"periodic axis {AXIS_NAMES[a]}: the tank's length {length:.6g} m must be a whole "
                                  f"number of spacings ({cells:.4g} x {dx:g} m), or the lattice has a seam at the "
                                  f"periodic face")
-    volume = 1.0 / lattice_kernel_sum(num.kernel, scene.dim, h, dx)  # V0, m^dim
+    # The kernel normalised on the lattice (1 / (dx^dim sum_lattice W)): the resting lattice sums to rho0 with
+    # m = rho0 dx^dim, so each particle stands for the volume dx^dim it fills and a block of volume V weighs rho0 V.
+    kernel_scale = lattice_normalisation(num.kernel, scene.dim, h, dx)
+    volume = dx ** scene.dim  # V0, m^dim
     gradient_scale = 1.0
     if num.gradient_correction:
         moment = lattice_gradient_moment(num.kernel, scene.dim, h, dx)
@@ -267,7 +270,7 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
         gradient_cache=bool(num.gradient_cache) and solver_cls.caches_gradients,
         terms=_terms.active_terms(_terms.TermSetup(num, scene.kinematic_viscosity, has_boundary, laplacian_scale,
                                                    scene.surface_tension, scene.adhesion)),
-        solver=num.solver, moving_walls=moving)
+        solver=num.solver, moving_walls=moving, kernel_scale=kernel_scale)
     coefficients = Coefficients(
         stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),
         kinematic_viscosity=wp.array([scene.kinematic_viscosity], dtype=wp.float32, device=wp_device),

@@ -10,7 +10,6 @@ from .control import Coefficients
 from .neighbours.cell_order import cell_order
 from .options import Numerics
 from .solver_config import SolverConfig
-from .sph.smoothing_kernels import kernel_functions
 
 
 class Model:
@@ -22,7 +21,8 @@ class Model:
         support_radius: kernel support radius h in m (smoothing length h/2)
         rest_density: rho0 in kg/m^3
         speed_of_sound: c0 in m/s
-        particle_volume: V0 = 1 / sum_lattice W in m^dim: the volume of one lattice particle for this kernel and h/dx
+        particle_volume: V0 = dx^dim in m^dim: the volume of one lattice particle (the kernel is normalised on the
+            lattice, ``config.kernel_scale``, so that sum_lattice W = 1 / V0)
         gradient_scale: 1 / lattice_gradient_moment (dimensionless; 1 with ``gradient_correction=False``): every
             kernel gradient is multiplied by it, so the resting lattice reproduces a linear field's gradient exactly
         numerics: the validated ``Numerics``
@@ -117,8 +117,8 @@ class Model:
     @property
     def kernel_functions(self):
         """The ``KernelFunctions`` (W, grad W, lap W ``wp.func``s) this model's solver uses: ``kernel_functions(
-        config.kernel, dim)``."""
-        return kernel_functions(self.config.kernel, self.dim)
+        config.kernel, dim, config.kernel_scale)``."""
+        return self.config.kernel_functions()
 
     @property
     def smoothing_length(self) -> float:

@@ -41,7 +41,6 @@ from .neighbours.grid import MAX_CELLS
 from .neighbours.neighbour_list import default_capacity, skin_list_capacity
 from .solvers.dfsph.kernels import RESIDUAL_PARTS
 from .options import Numerics
-from .sph.smoothing_kernels import lattice_kernel_sum
 
 #: the most particles (fluid plus wall) any scene may have: ids, indices and list entries are int32
 MAX_PARTICLE_INDEX = 2**31 - 1
@@ -202,7 +201,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
     layers = wall_layers(h, dx)
     n, nb = particle_counts(scene, ratio)
     if getattr(scene, "emitters", ()):  # the arrays hold the flow's capacity (warpsph.flow.setup)
-        n = fluid_capacity(scene, numerics, 1.0 / lattice_kernel_sum(numerics.kernel, dim, h, dx), n, nb)[0]
+        n = fluid_capacity(scene, numerics, dx ** dim, n, nb)[0]  # V0 = dx^dim
     cells = _grid_cells(scene, h, layers)
     dev = {"two States": 2 * STATE_BYTES * n, "fluid grid": GRID_BYTES_PER_POINT * n + GRID_BYTES_PER_CELL * cells}
     if nb:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from . import terms as _terms
+from .sph.smoothing_kernels import kernel_functions as _kernel_functions
 
 
 @dataclass(frozen=True)
@@ -19,6 +20,9 @@ class SolverConfig:
     Attributes:
         dim: 2 or 3
         kernel: smoothing kernel name (``warpsph.sph.smoothing_kernels.KERNEL_NAMES``)
+        kernel_scale: the factor on the kernel's values and derivatives, 1 / (dx^dim sum_lattice W) (dimensionless;
+            ``lattice_normalisation``): the resting lattice then sums to 1 / dx^dim and a particle's mass is
+            rho0 dx^dim. ``kernel_functions()`` gives the scaled ``wp.func``s
         density: ``"continuity"`` (integrated) or ``"summation"``
         state_equation: ``"tait"`` or ``"mueller2003"`` (WCSPH)
         clamp_negative_pressure: p >= 0 after the state equation (WCSPH)
@@ -57,6 +61,12 @@ class SolverConfig:
     terms: tuple = ()
     solver: str = "wcsph"
     moving_walls: bool = False
+    kernel_scale: float = 1.0
+
+    def kernel_functions(self):
+        """The ``KernelFunctions`` the kernels compiled for this config use: ``kernel``'s in ``dim``, times
+        ``kernel_scale``."""
+        return _kernel_functions(self.kernel, self.dim, self.kernel_scale)
 
     @property
     def periodic_lengths(self) -> tuple[float, float, float]:

@@ -4,6 +4,7 @@ is layered parallel to its surface with normals out of it."""
 
 import numpy as np
 import pytest
+from lattice import lattice_normalisation
 
 import warpsph as ws
 from warpsph import builder
@@ -12,7 +13,6 @@ from warpsph.boundary.sampling import wall_layers
 from warpsph.geometry import shapes
 from warpsph.geometry.queries import SurfaceQuery
 from warpsph.geometry.surface import make_surface
-from warpsph.sph.smoothing_kernels import lattice_kernel_sum
 
 DX = 0.01
 
@@ -89,7 +89,8 @@ def wendland(r, h, dim):
 def test_resting_fluid_sums_to_rest_density_beside_a_mesh(dim):
     """A closed tank filled with fluid around an L-shaped mesh solid in a corner (a convex edge, a concave edge
     against the fluid, faces against the tank's walls): every fluid particle's lattice sum
-    V0 sum_j W_ij + sum_k V_k W_ik (Wendland C2, h = 2 dx) is 1, i.e. the density sums to rho0."""
+    V0 sum_j W_ij + sum_k V_k W_ik (Wendland C2, h = 2 dx, normalised on the lattice: V0 = dx^dim) is 1, i.e. the
+    density sums to rho0."""
     size = 0.1 if dim == 2 else 0.06
     scene = ws.Scene(dim=dim, spacing=DX)
     scene.add_tank((0.0,) * dim, (size,) * dim)
@@ -110,12 +111,14 @@ def test_resting_fluid_sums_to_rest_density_beside_a_mesh(dim):
         scene.add_fluid_block(lo, hi)
     model, state = builder.build(scene, device="cpu")
     h = model.support_radius
-    assert model.particle_volume == pytest.approx(1.0 / lattice_kernel_sum("wendland_c2", dim, h, DX), rel=1e-6)
+    assert model.particle_volume == pytest.approx(DX ** dim, rel=1e-12)
+    scale = lattice_normalisation(wendland, h, DX, dim)
+    assert model.config.kernel_scale == pytest.approx(scale, rel=1e-6)
     fluid = state.positions.numpy().astype(np.float64)
     wall = model.boundary_positions.numpy().astype(np.float64)
     volumes = model.boundary_volumes.numpy().astype(np.float64)
-    sums = np.array([model.particle_volume * wendland(np.linalg.norm(fluid - x, axis=1), h, dim).sum()
-                     + (volumes * wendland(np.linalg.norm(wall - x, axis=1), h, dim)).sum() for x in fluid])
+    sums = scale * np.array([model.particle_volume * wendland(np.linalg.norm(fluid - x, axis=1), h, dim).sum()
+                             + (volumes * wendland(np.linalg.norm(wall - x, axis=1), h, dim)).sum() for x in fluid])
     np.testing.assert_allclose(sums, 1.0, atol=1e-5)
 
 

@@ -95,15 +95,14 @@ def test_blocks_around_tile_the_region_without_overlap():
 
 
 def test_buoyancy_level0_2d():
-    """The box feels the weight of the fluid it displaces at the fluid's mass per lattice cell (target 2 %); against
-    rho0 g V it is short by the lattice normalisation V0 / dx^2 of the particle mass (0.964 at h = 2 dx), which the
-    case reports as measured (docs/moving_boundaries.md#validation)."""
-    by_case = {r.case: r for r in buoyancy.run(level=0, device="cpu", dims=(2,))}
-    displaced = by_case["buoyancy_2d_displaced"]
-    assert displaced.passed, (displaced.value, displaced.details)
-    against_rho0 = by_case["buoyancy_2d"]
-    d = against_rho0.details
-    # the shortfall is the lattice volume's (and the start's compression, 0.3 %), not the force's measurement
-    assert d["force_over_rho0_g_V"] == pytest.approx(d["lattice_volume_over_dx_dim"], abs=0.006)
+    """The box feels rho0 g V (target 2 %): the weight of the fluid it displaces at the fluid's mass per lattice
+    cell, rho_f = m / dx^2, which the lattice-normalised kernel makes rho0 (up to WCSPH's hydrostatic compression,
+    under 1 %) (docs/moving_boundaries.md#validation)."""
+    (result,) = buoyancy.run(level=0, device="cpu", dims=(2,))
+    assert result.case == "buoyancy_2d" and result.tolerance == 0.02
+    assert result.passed, (result.value, result.details)
+    d = result.details
+    assert d["rho_f_kg_m3"] == pytest.approx(buoyancy.RHO0, rel=0.01)
+    assert d["force_over_rho_f_g_V"] == pytest.approx(1.0, abs=0.005)  # the displaced fluid's weight
     assert abs(d["walls_minus_weight_over_weight"]) < 1e-3  # the walls carry the fluid's weight
     assert abs(d["force_x_over_rho0_g_V"]) < 1e-3 and d["force_y_spread"] < 0.01

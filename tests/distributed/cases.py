@@ -26,12 +26,14 @@ def dam_break_3d() -> ws.Scene:
 
 
 def channel_2d() -> ws.Scene:
-    """192 particles filling a channel periodic along x, walls below and above, driven by gravity along x plus a
-    shear start, so the particles cross the slab faces along y (the only non-periodic axis)."""
+    """128 particles in a channel periodic along x, walls below and above, driven by gravity along x, its two
+    layers sheared against each other along x and thrown upwards together at 0.3 m/s (5 mm, one dx, in the checks'
+    0.02 s), so the particles cross the slab faces along y (the only non-periodic axis) with either solver (an
+    incompressible solver stops colliding layers within a step, so the whole column rises)."""
     scene = ws.Scene(dim=2, spacing=0.005, gravity=(2.0, -9.81), kinematic_viscosity=1e-3, periodic=("x",))
     scene.add_tank((0.0, 0.0), (0.08, 0.06))
-    scene.add_fluid_block((0.0, 0.0), (0.08, 0.03), velocity=(0.0, 0.3))
-    scene.add_fluid_block((0.0, 0.03), (0.08, 0.06), velocity=(0.0, -0.3))
+    scene.add_fluid_block((0.0, 0.0), (0.08, 0.02), velocity=(0.1, 0.3))
+    scene.add_fluid_block((0.0, 0.02), (0.08, 0.04), velocity=(-0.1, 0.3))
     return scene
 
 

@@ -46,9 +46,13 @@ def results(tmp_path_factory):
     references, spread = {}, {}
     for name, make in cases.CASES.items():
         for solver in cases.SOLVERS:
-            sim = make().build(device="cpu", solver=solver)
+            # as the ranks run: no reordering into cell order, and a neighbour list built anew every substep (the
+            # ranks' particles change slots at every exchange), else the sums' order differs from theirs
+            sim = make().build(device="cpu", solver=solver, neighbour_skin=0.0)
+            sim.reorder_every = 0
             sim.advance_to(cases.DURATION)
-            moved = make().build(device="cpu", solver=solver)
+            moved = make().build(device="cpu", solver=solver, neighbour_skin=0.0)
+            moved.reorder_every = 0
             x = moved.state.positions.numpy()
             x[:, 0] = np.nextafter(x[:, 0], np.float32(1.0))  # one ulp along x
             moved.advance_to(cases.DURATION)

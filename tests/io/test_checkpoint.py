@@ -148,8 +148,21 @@ def test_checkpoint_errors(tmp_path):
 
     with pytest.raises(CheckpointError, match="format version 99"):
         ws.Simulation.load(rewrite("v99.npz", lambda m, a: m.update(version=99)))
-    # version 3 has the same layout; its WCSPH files mean the same, its DFSPH ones predate DFSPH's no-slip walls
-    assert ws.Simulation.load(rewrite("v3.npz", lambda m, a: m.update(version=3))).time == sim.time
+    # versions 3 and 4 have the same layout and masses rho V0 of the continuum-normalised kernel, read as rho dx^dim;
+    # version 3's WCSPH files mean the same, its DFSPH ones predate DFSPH's no-slip walls
+    def legacy(meta, arrays, version):
+        scale = sim.model.config.kernel_scale  # V0 / dx^dim
+        meta.update(version=version)
+        meta["model"]["particle_volume"] *= scale
+        arrays["masses"] = (arrays["masses"].astype(np.float64) * scale).astype(np.float32)
+
+    loaded = ws.Simulation.load(rewrite("v3.npz", lambda m, a: legacy(m, a, 3)))
+    assert loaded.time == sim.time
+    np.testing.assert_allclose(loaded.state.masses.numpy(), sim.state.masses.numpy(), rtol=1e-6)
+    with pytest.raises(CheckpointError, match="particle volume .* is not this kernel's lattice volume"):
+        ws.Simulation.load(rewrite("v4_volume.npz", lambda m, a: m.update(version=4)))  # dx^dim is no version-4 V0
+    with pytest.raises(CheckpointError, match="version 4 and emitters"):
+        ws.Simulation.load(rewrite("v4_flow.npz", lambda m, a: (legacy(m, a, 4), m.update(flow={}))))
     dfsph = small_dam_break("cpu", solver="dfsph")
     good = dfsph.save(tmp_path / "good_dfsph.npz")
     with pytest.raises(CheckpointError, match="format version 3.*predates DFSPH's mirrored no-slip walls"):

@@ -74,7 +74,8 @@ def test_bad_about_is_refused(about):
 def test_submerged_box_feels_the_weight_of_the_displaced_fluid(solver, tolerance):
     """A box held in water at rest (the buoyancy case at a/10): the vertical force is the weight of the fluid it
     displaces at the fluid's mass per lattice cell, rho_f g V (WCSPH to 0.5 %; DFSPH's per-step pressure carries
-    solver noise, 5 % over 20 substeps); the walls together carry the fluid's weight."""
+    solver noise, 5 % over 20 substeps), and rho_f is rho0 (WCSPH: up to its hydrostatic compression, under 1 %);
+    the walls together carry the fluid's weight."""
     scene, lo, hi = buoyancy.make_scene(2, buoyancy.SIDE / 10)
     sim = scene.build(device="cpu", solver=solver)
     buoyancy.hydrostatic_start(sim, buoyancy.DEPTH)
@@ -88,6 +89,7 @@ def test_submerged_box_feels_the_weight_of_the_displaced_fluid(solver, tolerance
     m = sim.state.masses.numpy().astype(np.float64)
     rho_f = m.mean() / sim.model.spacing**2
     volume = np.prod(np.asarray(hi) - np.asarray(lo))
+    assert rho_f == pytest.approx(sim.model.rest_density, rel=0.01)
     assert box[1] == pytest.approx(rho_f * 9.81 * volume, rel=tolerance)
     assert abs(box[0]) < 0.01 * box[1]
     assert box[1] + tank[1] == pytest.approx(-m.sum() * 9.81, rel=tolerance)

@@ -15,6 +15,7 @@ import pathlib
 
 import numpy as np
 import pytest
+from lattice import lattice_normalisation
 
 import warpsph as ws
 from warpsph.cli.arguments import load_scene_module
@@ -25,9 +26,12 @@ G = 9.81  # m/s^2
 RHO0 = 1000.0  # kg/m^3
 
 
-def wendland_c2(r, h, dim):
-    """W (1/m^dim) and dW/dr (1/m^(dim+1)) of the Wendland C2 kernel with support h, float64 (kernels.py)."""
+def wendland_c2(r, h, dim, spacing=None):
+    """W (1/m^dim) and dW/dr (1/m^(dim+1)) of the Wendland C2 kernel with support h, float64 (kernels.py); with
+    ``spacing`` (m) normalised on that lattice as the solver's kernel is (``lattice.lattice_normalisation``)."""
     k = 7.0 / (math.pi * h * h) if dim == 2 else 21.0 / (2.0 * math.pi * h ** 3)
+    if spacing is not None:
+        k *= lattice_normalisation(lambda r_, h_, d_: wendland_c2(r_, h_, d_)[0], h, spacing, dim)
     q = np.clip(r / h, 0.0, 1.0)
     w = k * (1.0 - q) ** 4 * (1.0 + 4.0 * q)
     dw = -20.0 * k / h * q * (1.0 - q) ** 3
@@ -44,7 +48,8 @@ def summation_density(model, positions, masses):
     psi = RHO0 * m.boundary_volumes.numpy().astype(np.float64)
     r_ff = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
     r_fb = np.linalg.norm(x[:, None, :] - xb[None, :, :], axis=2)
-    return wendland_c2(r_ff, h, dim)[0] @ mass + wendland_c2(r_fb, h, dim)[0] @ psi
+    dx = m.spacing
+    return wendland_c2(r_ff, h, dim, dx)[0] @ mass + wendland_c2(r_fb, h, dim, dx)[0] @ psi
 
 
 def tank(dim, spacing, fluid_upper, tank_upper, gravity=True):
@@ -79,7 +84,7 @@ def test_factor_alpha_matches_numpy(device, dim, wall_pressure):
     def gradients(xa, xs, weights, skip_self):
         d = xa[:, None, :] - xs[None, :, :]
         r = np.linalg.norm(d, axis=2)
-        _, dw = wendland_c2(r, h, dim)
+        _, dw = wendland_c2(r, h, dim, dx)
         with np.errstate(invalid="ignore", divide="ignore"):
             g = np.where((r > 1e-9 * h)[..., None] & (r < h)[..., None], (dw / r)[..., None] * d, 0.0)
         if skip_self:

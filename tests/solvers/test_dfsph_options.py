@@ -54,14 +54,17 @@ def test_the_warm_start_saves_density_iterations():
 def test_the_wall_term_taken_once_needs_twice_the_pressure():
     """"mirrored" (the default) counts the wall particles' pressure term twice (p_b = p_i in both halves of the
     symmetric form), "akinci2012" once: the bottom row then needs about twice the pressure to hold the water up.
-    With "mirrored" it is the hydrostatic rho0 g (H - y) to 10 %."""
+    With "mirrored" it is the hydrostatic rho0 g (H - y) to 10 %. DFSPH's pressure is noisy from step to step (a
+    few %), so the row's pressure is averaged over ten readings, 0.08-0.125 s."""
     bottom = {}
     for mode in ("mirrored", "akinci2012"):
         sim = tank(wall_pressure=mode)
-        sim.advance(0.1)
-        pos, p = sim.positions(), sim.pressures()
-        row = pos[:, 1] < 0.01
-        bottom[mode] = float(p[row].mean())
+        readings = []
+        for t in np.arange(0.08, 0.1251, 0.005):
+            sim.advance(float(t))
+            pos, p = sim.positions(), sim.pressures()
+            readings.append(float(p[pos[:, 1] < 0.01].mean()))
+        bottom[mode] = float(np.mean(readings))
     hydrostatic = RHO0 * G * (0.1 - 0.005)
     assert bottom["mirrored"] == pytest.approx(hydrostatic, rel=0.1)
     assert 1.6 < bottom["akinci2012"] / bottom["mirrored"] < 2.4, bottom

@@ -277,8 +277,9 @@ def test_neighbour_functions_reproduce_the_solvers_density_and_interpolate_linea
     sim = small_tank(device, density="summation", tank=False, block=(0.12, 0.12))
     sim.solver.compute_density(sim.state)
     m, state = sim.model, sim.state
-    fns = ws.neighbour_functions(m.config.kernel, m.dim)
-    assert fns.kernel is m.kernel_functions is ws.kernel_functions("wendland_c2", 2)
+    fns = ws.neighbour_functions(m.config.kernel, m.dim, m.config.kernel_scale)
+    assert fns.kernel is m.kernel_functions is ws.kernel_functions("wendland_c2", 2, m.config.kernel_scale)
+    assert m.config.kernel_scale == ws.lattice_normalisation("wendland_c2", 2, m.support_radius, m.spacing)
     interpolate, density = fns.interpolate, fns.density
 
     @wp.kernel
@@ -311,7 +312,7 @@ def test_neighbour_functions_summed_over_periodic_images_match_the_solver(device
     sim = scene.build(device=device, density="summation", c0=10.0)
     sim.solver.compute_density(sim.state)
     m, state = sim.model, sim.state
-    density = ws.neighbour_functions(m.config.kernel, m.dim).density
+    density = ws.neighbour_functions(m.config.kernel, m.dim, m.config.kernel_scale).density
     shifts = ws.periodic_image_shifts(m.config, device)
     assert shifts.shape == (9,) and tuple(shifts.numpy()[0]) == (0.0, 0.0, 0.0)
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from lattice import lattice_normalisation
 
 import warpsph as ws
 
@@ -28,6 +29,15 @@ def _grad_w_2d(kernel, x, h):
     k = 40.0 / (7.0 * math.pi * h * h)  # the M4 spline: dW/dr = (k/h)(18 q^2 - 12 q), q <= 1/2; -(6k/h)(1 - q)^2
     dw = np.where(q <= 0.5, k / h * (18.0 * q * q - 12.0 * q), -6.0 * k / h * np.clip(1.0 - q, 0.0, None) ** 2)
     return dw * x / r
+
+
+def _w_2d(kernel, r, h, dim=2):
+    """W (1/m^2) of the 2D kernels at distances ``r`` (m), for their lattice normalisation."""
+    q = np.clip(r / h, 0.0, 1.0)
+    if kernel == "wendland_c2":
+        return 7.0 / (math.pi * h * h) * (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+    k = 40.0 / (7.0 * math.pi * h * h)
+    return np.where(q <= 0.5, k * (6.0 * q ** 3 - 6.0 * q * q + 1.0), 2.0 * k * (1.0 - q) ** 3)
 
 
 def _pi_term(m_j, rho_i, rho_j, x_ij, v_ij, grad_w, l):
@@ -86,6 +96,8 @@ def test_acceleration_pass_matches_numpy(setup):
     vol = m.boundary_volumes.numpy().astype(np.float64)
     nrm = m.boundary_normals.numpy().astype(np.float64)
     h, l = m.support_radius, 0.5 * m.support_radius
+    # the solver's gradient: the kernel's, normalised on the lattice, times the lattice gradient correction
+    scale = m.gradient_scale * lattice_normalisation(lambda r, h_, d_: _w_2d(cfg.kernel, r, h_), h, m.spacing, 2)
     v64 = v.astype(np.float64)
     corner = int(np.argmin(x[:, 0] + x[:, 1]))
     picked = [corner, int(np.argmax(x[:, 0] - x[:, 1])),
@@ -94,14 +106,14 @@ def test_acceleration_pass_matches_numpy(setup):
     for i in picked:
         d = x[i] - x
         near = (np.linalg.norm(d, axis=1) < h) & (np.arange(n) != i)
-        grad = m.gradient_scale * _grad_w_2d(cfg.kernel, d[near], h)
+        grad = scale * _grad_w_2d(cfg.kernel, d[near], h)
         a = _pi_term(mass[near], rho[i], rho[near], d[near], v64[i] - v64[near], grad, l).sum(0)
         fluid_pairs += int(near.sum())
         db = x[i] - xb
         wall = np.linalg.norm(db, axis=1) < h
         nb = int(wall.sum())
         m_k = (rho0 if cfg.boundary_density == "akinci2012" else rho[i]) * vol[wall]
-        grad_b = m.gradient_scale * _grad_w_2d(cfg.kernel, db[wall], h)
+        grad_b = scale * _grad_w_2d(cfg.kernel, db[wall], h)
         v_wall = np.tile(v64[i], (nb, 1))
         if not full_walls:  # the wall-normal part of v_i only
             v_wall = np.sum(v_wall * nrm[wall], axis=1, keepdims=True) * nrm[wall]

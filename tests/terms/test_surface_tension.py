@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from lattice import lattice_normalisation
 
 import warpsph as ws
 from warpsph.terms import cohesion, surface_tension
@@ -16,9 +17,12 @@ DX = 0.01  # m
 SIGMA = 0.0728  # N/m
 
 
-def wendland(dim, h):
-    """W(r) and grad W(x) = dW/dr x / r of the Wendland C2 kernel of support h (NumPy)."""
+def wendland(dim, h, spacing=None):
+    """W(r) and grad W(x) = dW/dr x / r of the Wendland C2 kernel of support h (NumPy); with ``spacing`` (m)
+    normalised on that lattice as the solver's kernel is (``lattice.lattice_normalisation``)."""
     k = 7.0 / (math.pi * h * h) if dim == 2 else 21.0 / (2.0 * math.pi * h ** 3)
+    if spacing is not None:
+        k *= lattice_normalisation(lambda r, h_, d: wendland(d, h_)[0](r), h, spacing, dim)
 
     def w(r):
         q = r / h
@@ -61,7 +65,7 @@ def reference_csf(sim, x, sigma):
     warpsph.terms.surface_tension)."""
     m = sim.model
     dim, h, rho0, gs = m.dim, m.support_radius, m.rest_density, m.gradient_scale
-    w, grad = wendland(dim, h)
+    w, grad = wendland(dim, h, m.spacing)
     masses = sim.state.masses.numpy().astype(np.float64)
     v = masses / rho0  # rest volumes
     xb = m.boundary_positions.numpy().astype(np.float64)
@@ -135,7 +139,7 @@ def test_akinci_cohesion_matches_numpy(device):
     da = accelerations(on) - accelerations(off)
     m = on.model
     h, rho0, gs = m.support_radius, m.rest_density, m.gradient_scale
-    _, grad = wendland(2, h)
+    _, grad = wendland(2, h, m.spacing)
     masses = on.state.masses.numpy().astype(np.float64)
     rho = rho.astype(np.float64)
     xij = x[:, None, :2] - x[None, :, :2]

@@ -37,7 +37,6 @@ from ..launches import LaunchReplays, Split, recording_tape
 from ..neighbours.engine import LoopForm, Neighbours, points_around, thread_index, thread_particle, wall_neighbours
 from ..neighbours.periodic import PeriodicImages
 from ..solver_config import SolverConfig
-from ..sph.smoothing_kernels import kernel_functions
 
 
 @wp.struct
@@ -86,7 +85,7 @@ def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True):
     """The scatter's first half, launched over the fluid: each fluid particle f adds W_kf, (p_f + rho_f g .
     (x_k - x_f)) W_kf and (adami2012 wall velocity) v_f W_kf to the three sums of every wall particle k within h.
     ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity)."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     periodic = bool(cfg.periodic_axes)
     gravity_mask = hydrostatic_gravity_mask(cfg)
@@ -185,7 +184,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
     W_kf and v_f W_kf over the fluid particles f within h, and writes p_k and v_k. No atomics, so every device
     reproduces it bitwise; differentiable under wp.Tape (it only reads the fluid arrays). ``pressures=False`` (DFSPH)
     leaves ``boundary_pressures`` untouched."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     periodic = bool(cfg.periodic_axes)
     gravity_mask = hydrostatic_gravity_mask(cfg)

@@ -2,8 +2,9 @@
 
 Walls are sampled on the fluid's lattice, ``layers = ceil(h/dx)`` particles thick, corners included, so that every
 fluid particle near a wall sees a full lattice of fluid and wall particles. Akinci's volume V_b = 1 / sum_k W_bk is,
-for a boundary particle whose neighbourhood is a full lattice, the lattice volume V0 = 1 / sum_lattice W; each wall
-particle is given V0, so a resting fluid lattice sums to rho0 next to every wall and in every corner (tested).
+for a boundary particle whose neighbourhood is a full lattice, the lattice volume V0 = 1 / sum_lattice W (dx^dim
+with the lattice-normalised kernel); each wall particle is given V0, so a resting fluid lattice sums to rho0 next to
+every wall and in every corner (tested).
 Where a wall's length is not a multiple of dx its particles along it are spaced a little closer or wider (the
 nearest whole number of them); their volumes are scaled by that spacing over dx (``tank_volume_factors``,
 ``solid_box_volume_factor``), so the wall holds the same volume per area. The fluid lattice next to such a wall

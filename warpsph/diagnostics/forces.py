@@ -31,7 +31,6 @@ from .. import terms as _terms
 from ..boundary.walls import Walls
 from ..control import CoefficientArrays
 from ..neighbours.engine import LoopForm, Neighbours, thread_particle, wall_neighbours
-from ..sph.smoothing_kernels import kernel_functions
 from ..terms.base import TermContext, TermFields
 from ..terms.context import context_filler, with_fields
 
@@ -88,7 +87,7 @@ class ForceContext:
 @functools.cache
 def make_force_kernel(cfg):
     """The force pass of ``cfg`` (a ``SolverConfig``): one thread per fluid particle over its wall particles."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     wcsph = cfg.solver == "wcsph"
     monaghan_pressure = cfg.pressure_force == "monaghan1992"

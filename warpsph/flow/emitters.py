@@ -4,16 +4,14 @@ A nozzle of area A (a disc of diameter ``size`` or a square of side ``size``; in
 per metre of depth) at ``center`` injects fluid of density rho0 at ``speed`` U along its unit ``normal`` during
 [start, stop): the mass flow is rho0 A U (kg/s; kg/(s m) in 2D).
 
-The fluid arrives as layers of particles, one every T seconds, each a lattice in the nozzle's plane. Why the layer
-is not simply the nozzle's points of the dx lattice: a fluid block's particles carry m = rho0 V0, V0 = 1 / sum_lattice W
-the lattice volume (``warpsph.builder``), and V0 differs from dx^dim (0.964 dx^2 in 2D and 0.967 dx^3 in 3D for the
-Wendland kernel at h = 2 dx), so a dx lattice at rest density carries rho0 V0 / dx^dim of the mass per volume. A jet
-that is to carry exactly rho0 A U at rest density must therefore be that much wider: the layer covers the effective
-area A_eff = A dx^dim / V0 (a diameter 1.7 % larger in 3D, a length 3.7 % larger in 2D: each edge moves out by
-less than half a spacing for nozzles narrower than 58 dx in 3D and 27 dx in 2D), sampled by ``count`` points of a lattice of step d_t close to dx (the nozzle tiled exactly:
-count d_t^(dim-1) = A_eff), and the layers are s = dx^dim / d_t^(dim-1) apart along the normal, so each particle
-stands for the volume dx^dim of a block's particle (summation density rho0 up to the lattice's slight anisotropy).
-Then one layer carries count rho0 V0 = rho0 A s and T = s / U gives the mass flow rho0 A U exactly.
+The fluid arrives as layers of particles, one every T seconds, each a lattice in the nozzle's plane. A particle of
+volume V0 carries m = rho0 V0; the builder's V0 is dx^dim (its kernel is normalised on the lattice, so a dx lattice
+at rest density carries rho0 per volume). The layer covers the effective area A_eff = A dx^dim / V0 (A itself for
+the builder's V0; ``layer`` takes any V0), sampled by ``count`` points of a lattice of step d_t close to dx (the
+nozzle tiled exactly: count d_t^(dim-1) = A_eff), and the layers are s = dx^dim / d_t^(dim-1) apart along the normal,
+so each particle stands for the volume dx^dim of a block's particle (summation density rho0 up to the lattice's
+slight anisotropy). Then one layer carries count rho0 V0 = rho0 A s and T = s / U gives the mass flow rho0 A U
+exactly.
 
 Layer k (k = 1, 2, ...) is the fluid that crossed the nozzle during [start + (k - 1) T, start + k T): it appears at
 t_k = start + k T, its particles s/2 in front of the nozzle (the middle of the slab that fluid fills by then) with

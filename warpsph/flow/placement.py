@@ -4,9 +4,9 @@ An emitter's first layer (its particles s/2 in front of the nozzle, s within a t
 tank and outside every obstacle, at least a quarter spacing from their faces (so a nozzle may sit on a wall or an
 obstacle's face, pointing away, as a fluid block may touch them), outside every fluid block and outside every sink
 (it would be removed as it appears); from mesh obstacles and fluid meshes it keeps half a spacing (the checks of
-``warpsph.geometry.placement``). Every fluid block's particles must lie outside every sink. ``add_emitter`` and ``add_sink`` check against what the scene holds when they are called, with the layer of a
-lattice volume dx^dim; the build checks everything again with the model's V0 (the layer's exact points), so the
-order of the ``add_`` calls does not matter.
+``warpsph.geometry.placement``). Every fluid block's particles must lie outside every sink. ``add_emitter`` and
+``add_sink`` check against what the scene holds when they are called; the build checks everything again against the
+whole scene, so the order of the ``add_`` calls does not matter.
 """
 
 from __future__ import annotations

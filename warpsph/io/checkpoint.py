@@ -69,7 +69,12 @@ FORMAT_NAME = "warpsph-checkpoint"
 #: error. 4: DFSPH's viscous wall term follows ``wall_velocity`` (it saw walls at rest before), so a version-3 DFSPH
 #: file would resume with other physics; version-3 WCSPH files have the same layout and are read (a scene whose walls
 #: are now sampled differently, n + 0.5 spacings long, is still refused by the wall comparison on load).
-FORMAT_VERSION = 4
+#: 5: the kernel is normalised on the lattice (``SolverConfig.kernel_scale``) and a particle's mass is rho dx^dim;
+#: older files hold m = rho V0 with V0 = 1 / sum_lattice W of the continuum-normalised kernel, the same dynamics, and
+#: are read with their masses scaled by dx^dim / V0 (``LATTICE_MASS_VERSIONS``; a file with emitters is refused:
+#: their nozzles' layers changed with the particle volume).
+FORMAT_VERSION = 5
+LATTICE_MASS_VERSIONS = (3, 4)
 WCSPH_COMPATIBLE_VERSIONS = (3,)
 
 _STATE_FIELDS = {  # name: (numpy dtype, trailing shape)
@@ -185,13 +190,19 @@ def _read(path: pathlib.Path) -> tuple[dict, dict]:
                               f"{meta.get('format') if isinstance(meta, dict) else None!r})")
     version = meta.get("version")
     numerics = meta.get("numerics") if isinstance(meta.get("numerics"), dict) else {}
-    if version != FORMAT_VERSION and not (version in WCSPH_COMPATIBLE_VERSIONS
-                                          and numerics.get("solver", "wcsph") == "wcsph"):
+    readable = version in (FORMAT_VERSION, *LATTICE_MASS_VERSIONS) and not (
+        version in WCSPH_COMPATIBLE_VERSIONS and numerics.get("solver", "wcsph") != "wcsph")
+    if not readable:
         why = (" (a DFSPH run of version 3 predates DFSPH's mirrored no-slip walls and would resume with other "
                "physics)" if version in WCSPH_COMPATIBLE_VERSIONS else "")
-        raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; this warpsph reads version "
-                              f"{FORMAT_VERSION} (and {', '.join(map(str, WCSPH_COMPATIBLE_VERSIONS))} for WCSPH)"
+        raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r}; this warpsph reads versions "
+                              f"{', '.join(map(str, (*LATTICE_MASS_VERSIONS, FORMAT_VERSION)))} (3 for WCSPH only)"
                               f"{why}")
+    if version in LATTICE_MASS_VERSIONS and "flow" in meta:
+        raise CheckpointError(f"checkpoint {str(path)!r} has format version {version!r} and emitters, sinks or open "
+                              f"sides: its emitters' layers were laid out for the particle volume of the "
+                              f"continuum-normalised kernel and cannot be resumed by this warpsph (version "
+                              f"{FORMAT_VERSION})")
     return meta, arrays
 
 
@@ -350,7 +361,15 @@ def load(path, device, rebuild):
     m = sim.model
     if m.numerics.as_keywords() != meta["numerics"]:
         raise CheckpointError(f"checkpoint {str(path)!r}: the rebuilt numerics differ from the saved ones")
+    legacy_masses = meta["version"] in LATTICE_MASS_VERSIONS
     for k in _MODEL_SCALARS:
+        if legacy_masses and k == "particle_volume":  # the file's V0 = 1 / sum_lattice W of the unscaled kernel
+            continuum_volume = m.particle_volume * m.config.kernel_scale
+            if not math.isclose(meta["model"][k], continuum_volume, rel_tol=1e-9):
+                raise CheckpointError(f"checkpoint {str(path)!r}: its particle volume {meta['model'][k]!r} is not "
+                                      f"this kernel's lattice volume {continuum_volume!r} (written by warpsph "
+                                      f"{meta.get('warpsph_version')}); it cannot be resumed")
+            continue
         if getattr(m, k) != meta["model"][k]:
             raise CheckpointError(f"checkpoint {str(path)!r}: the rebuilt Model's {k} = {getattr(m, k)!r} differs "
                                   f"from the saved {meta['model'][k]!r} (written by warpsph "
@@ -366,7 +385,11 @@ def load(path, device, rebuild):
         raise CheckpointError(f"checkpoint {str(path)!r}: the rebuilt wall particles differ from the saved ones "
                               f"(written by warpsph {meta.get('warpsph_version')})")
     for name, (dtype, tail) in _STATE_FIELDS.items():
-        getattr(sim.state, name).assign(_checked(arrays, name, dtype, (n, *tail), path))
+        values = _checked(arrays, name, dtype, (n, *tail), path)
+        if name == "masses" and legacy_masses:  # m = rho V0 -> rho dx^dim: the same dynamics (FORMAT_VERSION)
+            values = (values.astype(np.float64) * (m.particle_volume / meta["model"]["particle_volume"])).astype(
+                np.float32)
+        getattr(sim.state, name).assign(values)
     # files written before the compensated drift (warpsph.sph.compensated) hold no carry: their positions are exact
     if "position_carry" in arrays:
         sim.state.position_carry.assign(_checked(arrays, "position_carry", np.float32, (n, 3), path))

@@ -4,7 +4,7 @@ A user kernel can call these with a ``wp.HashGrid`` built on the same positions 
 solver's own (``solver.grid.id`` after ``solver.compute_density(state)``, built on ``state.positions``; after
 ``solver.step(state_in, state_out, ...)`` it is still built on ``state_in.positions``, i.e. x_n).
 
-    fns = warpsph.neighbour_functions(model.config.kernel, model.dim)
+    fns = warpsph.neighbour_functions(model.config.kernel, model.dim, model.config.kernel_scale)
 
     @wp.kernel
     def probe(grid: wp.uint64, x: wp.array(dtype=wp.vec3), m: wp.array(dtype=float), rho: wp.array(dtype=float),
@@ -62,13 +62,14 @@ class _SumContext:
 
 
 @functools.cache
-def neighbour_functions(kernel: str, dim: int) -> NeighbourFunctions:
-    """The ``NeighbourFunctions`` for kernel ``kernel`` (one of ``KERNEL_NAMES``) in ``dim`` (2 or 3) dimensions.
+def neighbour_functions(kernel: str, dim: int, scale: float = 1.0) -> NeighbourFunctions:
+    """The ``NeighbourFunctions`` for kernel ``kernel`` (one of ``KERNEL_NAMES``) in ``dim`` (2 or 3) dimensions,
+    times ``scale`` (``kernel_functions``; a model's ``config.kernel_scale``, with which its masses sum to rho0).
 
     Raises:
-        ValueError: unknown ``kernel`` or ``dim`` (message names the parameter).
+        ValueError: unknown ``kernel`` or ``dim``, or a ``scale`` that is not positive (message names the parameter).
     """
-    kf = kernel_functions(kernel, dim)
+    kf = kernel_functions(kernel, dim, scale)
     form = LoopForm(listed=False, walls=False)  # one grid, no periodic images: see the module docstring
 
     @wp.func(module="unique")

@@ -121,7 +121,7 @@ class Solver:
     def initial_densities(cls, hydrostatic_pressure: np.ndarray, rest_density: float, state_equation: str,
                           stiffness: float) -> np.ndarray:
         """The density (kg/m^3, (n,)) each lattice particle starts with, given the hydrostatic pressure (Pa, (n,))
-        at its place: its mass is this times the lattice volume V0."""
+        at its place: its mass is this times the lattice volume V0 = dx^dim."""
         raise NotImplementedError
 
     @classmethod

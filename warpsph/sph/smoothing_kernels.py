@@ -70,6 +70,7 @@ __all__ = [
     "KernelFunctions",
     "kernel_functions",
     "lattice_kernel_sum",
+    "lattice_normalisation",
     "poly6_w_2d",
     "poly6_w_3d",
     "spiky_w_2d",
@@ -341,15 +342,48 @@ def _check_name_dim(name, dim) -> tuple[str, int]:
     return name, int(dim)
 
 
-def kernel_functions(name: str, dim: int) -> KernelFunctions:
-    """Return the :class:`KernelFunctions` of kernel ``name`` in dimension ``dim``.
+def kernel_functions(name: str, dim: int, scale: float = 1.0) -> KernelFunctions:
+    """Return the :class:`KernelFunctions` of kernel ``name`` in dimension ``dim``, their values, gradients and
+    Laplacians multiplied by ``scale`` (dimensionless, > 0).
+
+    ``scale = 1`` gives the kernels normalised over the continuum (the functions above). A model's solver uses
+    ``scale = lattice_normalisation(...)`` (``SolverConfig.kernel_scale``), with which the resting lattice of spacing
+    dx sums to 1 / dx^dim: each particle then stands for the volume dx^dim it fills and carries m = rho0 dx^dim.
 
     Raises:
-        ValueError: if ``name`` is not in :data:`KERNEL_NAMES` (message names ``kernel``)
-            or ``dim`` is not 2 or 3 (message names ``dim``).
+        ValueError: if ``name`` is not in :data:`KERNEL_NAMES` (message names ``kernel``),
+            ``dim`` is not 2 or 3 (message names ``dim``) or ``scale`` is not positive and finite.
     """
     name, dim = _check_name_dim(name, dim)
-    return _TABLE[(name, dim)]
+    if isinstance(scale, (bool, np.bool_)) or not isinstance(scale, (int, float, np.integer, np.floating)) or not (
+            math.isfinite(float(scale)) and float(scale) > 0.0):
+        raise ValueError(f"scale must be a positive finite number (the kernel's normalisation factor), got {scale!r}")
+    if float(scale) == 1.0:
+        return _TABLE[(name, dim)]
+    return _scaled_functions(name, dim, float(scale))
+
+
+@functools.cache
+def _scaled_functions(name: str, dim: int, scale: float) -> KernelFunctions:
+    """The table's functions times ``scale`` (captured as a compile-time constant of the ``wp.func``s)."""
+    base = _TABLE[(name, dim)]
+    base_w, base_grad_w, base_lap_w = base.w, base.grad_w, base.lap_w
+
+    @wp.func(module="unique")
+    def w(r: float, h: float) -> float:
+        return base_w(r, h) * scale
+
+    @wp.func(module="unique")
+    def grad_w(x: wp.vec3, r: float, h: float) -> wp.vec3:
+        return base_grad_w(x, r, h) * scale
+
+    lap_w = None
+    if base_lap_w is not None:
+        @wp.func(module="unique")
+        def lap_w(r: float, h: float) -> float:
+            return base_lap_w(r, h) * scale
+
+    return KernelFunctions(name, dim, w, grad_w, lap_w)
 
 
 # --------------------------------------------------------------------------------------
@@ -415,9 +449,19 @@ def lattice_kernel_sum(name: str, dim: int, h: float, spacing: float) -> float:
     return float(np.sum(w))
 
 
+def lattice_normalisation(name: str, dim: int, h: float, spacing: float) -> float:
+    """``1 / (spacing^dim sum_lattice W)``, dimensionless: the factor that makes the kernel's sum over the resting
+    lattice exactly ``1 / spacing^dim``, so a lattice particle's volume is the ``spacing^dim`` it fills (0.964 in 2D
+    and 0.967 in 3D for Wendland C2 at h = 2 dx; it tends to 1 as h / spacing grows). The model's
+    ``SolverConfig.kernel_scale``."""
+    name, dim = _check_name_dim(name, dim)
+    return 1.0 / (float(spacing) ** dim * lattice_kernel_sum(name, dim, h, spacing))
+
+
 def lattice_gradient_moment(name: str, dim: int, h: float, spacing: float) -> float:
     """``-(1/dim) trace sum_j V0 x_j (outer) grad W(x_j)`` over the infinite lattice of ``spacing`` (x_j = x_i - x_j
-    offsets), with the particle volume V0 = 1 / ``lattice_kernel_sum`` the solver uses; dimensionless. The continuous
+    offsets), with the particle volume V0 = 1 / ``lattice_kernel_sum`` (the same product V0 grad W as the solver's
+    dx^dim times its lattice-normalised kernel); dimensionless. The continuous
     value is 1; at small h/spacing the lattice sum differs from it (0.94 for Wendland C2, 1.01 for the cubic spline at
     h = 2 dx in 2D), and a gradient scaled by its inverse reproduces a linear field's gradient exactly on the resting
     lattice, as the particle mass does for density."""

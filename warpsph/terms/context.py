@@ -16,7 +16,6 @@ import warp as wp
 from ..boundary.walls import Walls
 from ..control import CoefficientArrays
 from ..neighbours.periodic import PeriodicImages
-from ..sph.smoothing_kernels import kernel_functions
 from ..sph.state_equations import sound_speed_squared_function
 from .base import TermContext, TermFields
 
@@ -45,7 +44,7 @@ def pair_context(terms: TermContext, masses: wp.array(dtype=wp.float32), walls: 
 
 def fields_read(cfg, hooks: tuple[str, ...]) -> frozenset:
     """The TermContext fields read by the terms of ``cfg`` that have one of ``hooks``."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     fields = set()
     for term in cfg.terms:
         if any(getattr(term.hooks(kf), hook) is not None for hook in hooks):

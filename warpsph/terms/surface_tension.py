@@ -53,7 +53,6 @@ import warp as wp
 
 from ..boundary.walls import Walls
 from ..neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_particle, wall_neighbours
-from ..sph.smoothing_kernels import kernel_functions
 from .base import Term, TermContext, TermFields, TermHooks
 
 #: the force's factor for the missing side of the interface: the fluid side carries half of the surface delta
@@ -118,7 +117,7 @@ def make_normals_pass(cfg, walls_in_colour: bool, rest_volumes: bool):
     """Pre-pass: the colour-field gradient n_i = sum_j V_j grad W_ij (+ sum_k V_k grad W_ik of the walls with
     ``walls_in_colour``) into ``fields.normals`` (1/m; step 1 of the module docstring), V_j = m_j / rho0 with
     ``rest_volumes``, else m_j / rho_j."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     with_walls = walls_in_colour and cfg.has_boundary
 
@@ -192,7 +191,7 @@ def curvature_from_sums(sums: wp.vec2, dim: int, depth: float) -> wp.vec2:
 def make_curvature_pass(cfg, depth_ratio: float):
     """Pre-pass: each reliable particle's curvature from its reliable fluid neighbours (step 2), taken to the fluid's
     surface ``depth_ratio`` h further out, into ``fields.curvature_estimates`` ((kappa 1/m, weight))."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
 
     @wp.func(module="unique")
@@ -235,7 +234,7 @@ def make_band_curvature_pass(cfg):
     """Pre-pass: every particle with a colour gradient (|n_i| h >= BULK_NORMAL) takes the Shepard mean of the
     curvature estimates of itself and its fluid neighbours (step 3) into ``fields.curvatures`` (1/m; 0 where none
     was estimated)."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
 
     @wp.func(module="unique")

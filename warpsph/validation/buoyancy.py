@@ -8,24 +8,21 @@ free surface, p = rho0 g (D - y) (every particle's mass and density from the sol
 blocks' own start would put the block under the box at the pressure of its own top). Then T_SETTLE = 2 sqrt(D/g)
 at rest, and the force is averaged over AVERAGE_SUBSTEPS substeps.
 
-Results (the y component F_y of the force, its time average):
+Result (the y component F_y of the force, its time average): ``buoyancy_<d>d``, |F_y / (rho0 g V) - 1|, target
+TOLERANCE = 2 %.
 
-* ``buoyancy_<d>d``: |F_y / (rho0 g V) - 1|, target TOLERANCE = 2 %;
-* ``buoyancy_<d>d_displaced``: |F_y / (rho_f g V) - 1| with rho_f = m / dx^dim the fluid's mass per lattice cell
-  (the mean particle mass over dx^dim): the weight of the fluid the box displaces in this discretisation, same
-  target.
-
-The two differ by the lattice normalisation of the kernel: the builder gives each particle the mass rho0 V0 with
-V0 = 1 / sum_lattice W (so that the summation density of the lattice is rho0), and V0 / dx^dim = 0.964 (2D) and
-0.967 (3D) at the default h = 2 dx (Wendland C2): the fluid in the tank weighs that fraction of rho0 times its
-volume, the walls carry exactly that weight (the momentum the fluid receives, ``details``), and the box feels the
-weight of the displaced fluid at that density. The fraction does not depend on dx at fixed h/dx (0.986 at
-h = 2.5 dx, 0.995 at 3 dx in 2D). Measured on the CPU at level 0 (2D, a/10): F_y / (rho0 g V) = 0.964,
-F_y / (rho_f g V) = 1.000 (docs/moving_boundaries.md#validation).
+The force the pairs give the box is the weight of the fluid it displaces at the fluid's mass per lattice cell,
+rho_f = m / dx^dim (the walls carry the fluid's weight, Newton's third law). That is rho0 because the kernel is
+normalised on the lattice (``SolverConfig.kernel_scale``): each particle carries m = rho dx^dim of the volume dx^dim
+it fills (rho its starting density, above rho0 by WCSPH's hydrostatic compression, about 0.3 % here). With the
+kernel normalised over the continuum instead, the same dynamics need m = rho0 V0, V0 = 1 / sum_lattice W = 0.964 dx^2
+(0.967 dx^3) at h = 2 dx, and the box would feel 3-4 % less than rho0 g V. Measured on the CPU at level 0:
+F_y / (rho0 g V) = 1.0037 (2D, a/10) and 1.0024 (3D, a/6); F_y / (rho_f g V) = 1.0012 and 1.0001
+(docs/moving_boundaries.md#validation).
 
 Details: the x force and the torque about the box's centre (zero by symmetry), the viscous part, the tank's force
 and the sum of all walls' forces against the fluid's weight M g (Newton's third law), the force's spread over the
-averaging window, V0 / dx^dim.
+averaging window, rho_f and F_y / (rho_f g V).
 
 Levels: a / dx = 10, 20, 40, 80 (2D); 6, 8, 12, 16 (3D).
 """
@@ -46,7 +43,7 @@ RHO0 = 1000.0
 DIVISIONS = {2: (10, 20, 40, 80), 3: (6, 8, 12, 16)}  # a / dx per level
 T_SETTLE = 2.0 * np.sqrt(DEPTH / G)  # s
 AVERAGE_SUBSTEPS = 20
-#: the target on both figures (the task's 2 %)
+#: the target (the task's 2 %)
 TOLERANCE = 0.02
 
 
@@ -124,7 +121,6 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     details = {"side_over_dx": DIVISIONS[dim][level], "settle_time_s": T_SETTLE, "average_substeps": AVERAGE_SUBSTEPS,
                "force_y_N": f_y, "rho0_g_V_N": archimedes, "rho_f_kg_m3": rho_f,
                "force_over_rho0_g_V": f_y / archimedes, "force_over_rho_f_g_V": f_y / (rho_f * G * volume),
-               "lattice_volume_over_dx_dim": sim.model.particle_volume / spacing**dim,
                "force_y_spread": float(np.std(force[:, 1]) / archimedes),
                "force_x_over_rho0_g_V": float(force[:, 0].mean()) / archimedes,
                "viscous_y_over_rho0_g_V": float(viscous[:, 1].mean()) / archimedes,
@@ -151,11 +147,6 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
                    tolerance=TOLERANCE, **common, details=details, figure=path,
                    definition=f"Box {SIDE} m submerged in water at rest: the time-averaged vertical force of "
                               "Simulation.obstacle_forces against rho0 g V."),
-        CaseResult(case=f"buoyancy_{dim}d_displaced", metric="|F_y / (rho_f g V) - 1|",
-                   value=abs(f_y / (rho_f * G * volume) - 1.0), tolerance=TOLERANCE, **common, figure=path,
-                   details={"rho_f_kg_m3": rho_f, "force_over_rho_f_g_V": details["force_over_rho_f_g_V"]},
-                   definition="The same force against the weight of the displaced fluid at the simulated fluid's "
-                              "mass per lattice cell, rho_f = m / dx^dim."),
     ]
 
 

@@ -13,7 +13,7 @@ the piston, T = 2 pi / omega.
 Measurement: the surface elevation eta at the probes x_p = x_0 + PROBE_DEPTHS d from the piston's face at rest x_0
 (eta = the fluid's column height, sum_i V_i K(x_i - x_p) with V_i = m_i / rho_i and K a Gaussian of width sigma =
 1.5 dx that a wave of wavenumber k sees as exp(-(k sigma)^2 / 2), divided out; the resting column subtracted and its
-height, V0 / dx^2 of d, scaled to d: ``elevations``), sampled SAMPLES_PER_PERIOD times a period. Over the window
+height scaled to d: ``elevations``), sampled SAMPLES_PER_PERIOD times a period. Over the window
 WINDOW (in periods: after the start-up transient has passed the probes, before anything the far wall reflects comes
 back at sqrt(g d)) the elevation is fitted with a mean, the first and the second harmonic of omega; the first
 harmonic's height 2 |a_1| is the measured H, and the period of a sinusoid fitted to eta with its frequency free
@@ -93,9 +93,9 @@ def column_heights(positions: np.ndarray, volumes: np.ndarray, probes: np.ndarra
 
 def elevations(heights: np.ndarray, smoothing: float = 1.0, depth: float = DEPTH) -> np.ndarray:
     """eta (m) from the column sums ``heights`` ((samples, probes), the first sample at rest): (heights - heights[0])
-    d / heights[0] / ``smoothing``. A particle counts V_i = m_i / rho_i ~ V0 = 1 / sum_lattice W in the sum, not
-    the dx^dim of lattice it fills (V0 / dx^2 = 0.964 at h = 2 dx, 0.995 at 3 dx in 2D), so the sum is the column's
-    height times that fraction: the resting column, of depth d, calibrates it."""
+    d / heights[0] / ``smoothing``. A particle counts V_i = m_i / rho_i ~ dx^dim in the sum, the lattice it fills, so
+    the sum is the column's height up to the start's compression and the sum's sampling of the free surface: the
+    resting column, of depth d, calibrates both."""
     return (heights - heights[0]) * (depth / heights[0]) / smoothing
 
 

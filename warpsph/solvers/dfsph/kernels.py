@@ -21,7 +21,6 @@ from ...control import CoefficientArrays
 from ...launches import Split
 from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_index, thread_particle, wall_neighbours
 from ...solver_config import SolverConfig
-from ...sph.smoothing_kernels import kernel_functions
 from ...sph.time_step import criterion_magnitude
 from ...terms.base import TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
@@ -141,7 +140,7 @@ def pair_gradient(cfg: SolverConfig):
     """``gradient(ctx, slot, x_ij, r) -> vec3``: grad W (1/m^(dim+1), uncorrected) of a pair in list row ``slot``:
     read from ``ctx.gradients`` where the density-factor pass stored it (``cfg.gradient_cache``), else computed from
     x_ij (m) and r (m) as that pass does."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
 
     @wp.func(module="unique")
     def gradient(ctx: SolverContext, slot: int, x_ij: wp.vec3, r: float) -> wp.vec3:
@@ -157,7 +156,7 @@ def make_density_factor_kernel(cfg: SolverConfig):
     """Summation density rho_i = sum_j m_j W_ij + sum_b Psi_b W_ib (Eq. 1; walls Akinci 2012 Eq. 6), the DFSPH factor
     alpha_i = rho_i / ((G_f + w G_b) . (G_f + G_b) + sum_j |m_j grad W_ij|^2) (Eq. 8 with the walls fixed and a wall
     pressure term w k_i; G_f = sum_j m_j grad W_ij, G_b = sum_b Psi_b grad W_ib) and the neighbour count."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
 
     @wp.func(module="unique")
@@ -243,7 +242,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     order). rho_start is rho_i, or what the
     terms' ``predicted_density`` hooks make of it from the walls' part of the rate (``warpsph.terms.wall_impact``:
     max(rho_i, rho0) for a particle approaching the walls)."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     gradient = pair_gradient(cfg)
     start_terms = None if divergence else _terms.fold(cfg.terms, "predicted_density", kf)
@@ -533,7 +532,7 @@ def make_nonpressure_kernel(cfg: SolverConfig):
     Eq. 14; Monaghan 1992 artificial viscosity with c0 the reference speed), walls as particles of density rho0 (the
     physical viscosity sees the walls' mirrored no-slip velocity of Adami et al. 2012 with ``wall_velocity=
     "adami2012"``); and |v|max, |a|max for the time step."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     fluid_terms = _terms.fold(cfg.terms, "fluid_acceleration", kf)
     wall_terms = _terms.fold(cfg.terms, "wall_acceleration", kf)

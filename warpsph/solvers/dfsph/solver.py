@@ -62,8 +62,8 @@ Surface particles: as SPlisHSPlasH, the divergence solve leaves out particles wi
 or 7/8 (2D) of a full lattice neighbourhood (the summation density is deficient there).
 
 WCSPH parts that do not apply: no state equation, stiffness or continuity density; c0 is only a reference speed
-(divergence guard, artificial viscosity). The fluid starts as a lattice at rest with masses m = rho0 V0 (V0 = 1 / lattice kernel sum), so the
-resting lattice sums to rho0; no hydrostatic pre-compression is needed. ``State.pressures`` receive the pressure
+(divergence guard, artificial viscosity). The fluid starts as a lattice at rest with masses m = rho0 V0 (V0 = dx^dim = 1 / the lattice-normalised
+kernel's lattice sum), so the resting lattice sums to rho0; no hydrostatic pre-compression is needed. ``State.pressures`` receive the pressure
 p_i = kappa_i rho_i = rho_i^2 K_i / dt of the step's density solve (K_i the total k_i applied).
 """
 

@@ -22,7 +22,6 @@ from ...launches import Split
 from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_particle, wall_neighbours
 from ...solver_config import SolverConfig
 from ...sph.compensated import add_scalar_with_carry
-from ...sph.smoothing_kernels import kernel_functions
 from ...sph.time_step import criterion_magnitude
 from ...sph.state_equations import pressure_function
 from ...terms.base import TermContext, TermFields
@@ -66,7 +65,7 @@ def make_density_kernel(cfg: SolverConfig):
     """Summation density rho_i = sum_j m_j W_ij (Müller et al. 2003, Eq. 3) with the walls (``"mirrored"``: the
     fluid particle's own density, rho_i = rho_f / (1 - sum_b V_b W_ib); ``"akinci2012"``: rho0 V_b, Akinci et al.
     2012 Eq. 6), and p_i from the state equation (Müller et al. 2003 Eq. 12, or Tait: Becker & Teschner 2007 Eq. 6)."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     eos = pressure_function(cfg.state_equation)
     form = LoopForm.of(cfg)
 
@@ -147,7 +146,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
     and density rho_i (``"mirrored"``) or rho0 with the pressure p_k extrapolated from the fluid (Adami et al. 2012,
     ``warpsph.boundary.extrapolation``); the fluid particle's own pressure enters as max(p_i, 0): walls push, never
     pull. The terms' wall hooks see the wall particle with mass m_k and density rho_i."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     monaghan_pressure = cfg.pressure_force == "monaghan1992"
     mirrored = cfg.boundary_density == "mirrored"
@@ -309,7 +308,7 @@ def make_continuity_kernel(cfg: SolverConfig):
     x_{n+1} = x_n + dt v_{n+1} (wrapped into the box on periodic axes, with the counted safety clamp). Using v_{n+1}
     keeps the (rho, v) acoustic pair symplectic: with v_n the scheme is forward Euler and unstable. The density
     diffusion (``warpsph.terms.density_diffusion``) is the term that adds a rate here."""
-    kf = kernel_functions(cfg.kernel, cfg.dim)
+    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     move = make_drift(cfg)
     continuity_terms = _terms.fold(cfg.terms, "fluid_continuity", kf)
