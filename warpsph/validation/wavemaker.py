@@ -28,7 +28,7 @@ the probes against k.
 
 What was measured (CPU; docs/moving_boundaries.md#validation): the fluid next to the piston moves with the full
 stroke (its first column's amplitude 0.999 S/2 at d/10); with NUMERICS (h = 3 dx, alpha = 0.02, no density
-diffusion; a run's own numerics take precedence) H / H_theory = 0.95, 0.95, 0.97, 0.93 at 1, 2, 3, 5 d from the
+diffusion; a run's own numerics take precedence) H / H_theory = 0.94, 0.94, 0.97, 0.91 at 1, 2, 3, 5 d from the
 piston at d/10 and 0.98, 0.98, 0.95, 0.95 at d/20, the period the piston's to 0.3 %, the wavenumber from the probes'
 phases 9.9 and 9.8 1/m against 10. At the default h = 2 dx the kernel reaches only the 8 nearest lattice neighbours
 and the waves lose their height along the tank to particle noise (d/10: 1.01, 0.91, 0.87, 0.81; no better at d/20;
