@@ -207,12 +207,12 @@ class DFSPHOptions:
     #: the pressure solves' wall term: "mirrored" (p_b = p_i, twice the fluid particle's pressure) or "akinci2012"
     #: (once) (docs/physics.md#dfsph)
     wall_pressure: str = "mirrored"
-    #: add the walls' hydrostatic pressure increment rho0 g . (x_b - x_i) to the mirrored wall pressure
-    #: (warpsph.terms.wall_hydrostatic; docs/physics.md#dfsph)
-    wall_hydrostatic_pressure: bool = False
+    #: add the walls' hydrostatic pressure increment rho0 g . (x_b - x_i) to the mirrored wall pressure where the
+    #: fluid beside the wall is at rest (warpsph.terms.wall_hydrostatic; docs/physics.md#fluid-at-rest)
+    wall_hydrostatic_pressure: bool = True
     #: hold particles below rest density at their density in the constant-density solve, so the free surface
-    #: carries its hydrostatic pressure (warpsph.terms.free_surface; docs/physics.md#dfsph)
-    free_surface_pressure: bool = False
+    #: carries its hydrostatic pressure (warpsph.terms.free_surface; docs/physics.md#fluid-at-rest)
+    free_surface_pressure: bool = True
     #: store each neighbour-list entry's kernel gradient for the Jacobi iterations; None: on the CPU with the list
     #: (docs/performance.md#dfsph)
     gradient_cache: bool | None = None

@@ -147,6 +147,35 @@ def test_resting_tank_holds_density_tolerance(device):
     assert abs(layers.mean() - 1.0) < 0.05, f"p / rho0 g (H - y) per layer, bottom first: {np.round(layers, 3)}"
 
 
+def resting_tank_motion(device, **numerics):
+    """A 2D tank of water H = 0.05 m deep and 0.1 m wide at dx = 5 mm (200 particles), DFSPH, sampled every 0.05 s
+    to 1.5 s: (largest displacement from the start in dx, largest speed after 0.5 s in sqrt(g H), clamped)."""
+    depth, dx = 0.05, 0.005
+    sim = tank(2, dx, (0.1, depth), (0.1, 2.0 * depth)).build(device=device, solver="dfsph", **numerics)
+    start = sim.positions().astype(np.float64)
+    moved = speed = 0.0
+    for _ in range(30):
+        sim.advance(0.05)
+        moved = max(moved, float(np.linalg.norm(sim.positions() - start, axis=1).max()) / dx)
+        if sim.time > 0.5:
+            speed = max(speed, float(np.linalg.norm(sim.velocities(), axis=1).max()) / math.sqrt(G * depth))
+    return moved, speed, sim.clamped_count
+
+
+def test_resting_tank_stays_on_its_lattice_with_the_defaults(device):
+    """DFSPH's defaults (the walls' hydrostatic increment on fluid at rest and the free-surface pressure,
+    docs/physics.md#fluid-at-rest) keep a resting tank on its lattice: no particle moves 0.1 dx in 1.5 s and the
+    speed stays below 1 % of sqrt(g H) (CPU: 0.045 dx, 0.46 %). Without both (the first lines, which check that the
+    test sees the motion) the fluid along the side walls sinks and the top row slides into the hollows of the row
+    beneath (CPU: 1.45 dx, 3.7 %)."""
+    moved, speed, _ = resting_tank_motion(device, wall_hydrostatic_pressure=False, free_surface_pressure=False)
+    assert moved > 0.5 and speed > 0.01, (moved, speed)
+    moved, speed, clamped = resting_tank_motion(device)
+    assert moved < 0.1, moved
+    assert speed < 0.01, speed
+    assert clamped == 0
+
+
 # =============================================================================================================
 # 3. dam break against Martin & Moyce (1952)
 # =============================================================================================================

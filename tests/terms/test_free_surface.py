@@ -30,7 +30,7 @@ def test_resting_tank_keeps_its_lattice_with_the_free_surface_pressure(device):
     """With the option no particle moves 0.1 dx in 1 s and the speed stays below 1 % of sqrt(g H) (measured on the
     CPU: 0.046 dx, 0.27 %). Without it the top row, below rest density and so without pressure, slides into the
     hollows of the row beneath (measured: 1.4 dx in the same second), which the first line checks the test sees."""
-    moved_without, _, _ = resting_tank(device)
+    moved_without, _, _ = resting_tank(device, free_surface_pressure=False)
     assert moved_without > 0.5, moved_without
     moved, speed, clamped = resting_tank(device, free_surface_pressure=True)
     assert moved < 0.1, moved

@@ -110,12 +110,12 @@ def test_dfsph_wall_impact_pressure_compiled_only_when_on():
 
 
 def test_dfsph_free_surface_pressure_compiled_only_when_on():
-    """DFSPH's free-surface pressure (particles below rest density held at their density, off by default) is compiled
+    """DFSPH's free-surface pressure (particles below rest density held at their density, on by default) is compiled
     into the constant-density residual pass only when it is on, and never into the divergence solve's."""
     def compiled(**numerics):
         sim = dam_break(dim=2, spacing=0.02).build(device="cpu", solver="dfsph", **numerics)
         return [calls(generated_cpu_source(k), "free_surface_predicted_density")
                 for k in (sim.solver._density_source_kernel, sim.solver._divergence_source_kernel)]
 
-    assert compiled() == compiled(free_surface_pressure=False) == [False, False]
-    assert compiled(free_surface_pressure=True) == [True, False]
+    assert compiled() == compiled(free_surface_pressure=True) == [True, False]
+    assert compiled(free_surface_pressure=False) == [False, False]

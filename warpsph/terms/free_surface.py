@@ -16,9 +16,10 @@ holds. It is the wall impact rule of ``warpsph.terms.wall_impact`` (max(rho_i, r
 wall) applied to every particle; Bender & Koschier's solve is unchanged for every particle at or above rho0.
 
 What it costs: a particle below rest density is not pressed back to it, so expanded fluid stays expanded. In the 2D
-dam break (``warpsph validate dam_break``, a/10 and a/20, with ``wall_hydrostatic_pressure``) the residual height
-misses Martin & Moyce by 10.5 % and 9.5 % against 6.5 % and 7.6 % without either option (docs/physics.md#dfsph).
-This library's addition to DFSPH; off by default.
+dam break (``warpsph validate dam_break``, a/10 and a/20) it alone gives residual heights of 5.1 % and 7.53 %
+against 6.5 % and 7.55 % without it; with the walls' increment at full weight (no rest weight) 10.5 % and 9.5 %
+(docs/physics.md#fluid-at-rest).
+This library's addition to DFSPH; on by default (docs/physics.md#fluid-at-rest).
 """
 
 from __future__ import annotations
