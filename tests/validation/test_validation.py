@@ -268,8 +268,9 @@ def test_hydrostatic_level0_dfsph(dim):
     assert pressure.value <= DFSPH_HYDROSTATIC_L2_BOUND[dim], (pressure.value, d["l2_time_average"])
 
 
-@pytest.mark.xfail(strict=True, reason="DFSPH's 2 dx layer mode keeps its resting-tank pressures 7-8 % off the "
-                                       "hydrostatic profile (docs/physics.md#known-limits-of-dfsphs-pressure)")
+@pytest.mark.xfail(strict=True, reason="DFSPH's per-substep pressure noise and 2 dx layer mode keep its resting-tank "
+                                       "pressures 3.6-8 % off the hydrostatic profile in one substep "
+                                       "(docs/physics.md#known-limits-of-dfsphs-pressure)")
 @pytest.mark.parametrize("dim", [2, 3])
 def test_hydrostatic_level0_dfsph_pressure_within_the_cases_1_percent(dim):
     pressure = _dfsph_hydrostatic(dim)[f"hydrostatic_{dim}d_pressure[dfsph]"]
