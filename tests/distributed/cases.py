@@ -32,6 +32,9 @@ def channel_2d() -> ws.Scene:
     scene.add_tank((0.0, 0.0), (0.08, 0.06))
     scene.add_fluid_block((0.0, 0.0), (0.08, 0.03), velocity=(0.0, 0.3))
     scene.add_fluid_block((0.0, 0.03), (0.08, 0.06), velocity=(0.0, -0.3))
+    # without DFSPH's hydrostatic increment of the wall pressure (its default): with it no particle crosses a slab
+    # face within the run (CPU, 2 and 4 ranks)
+    scene.set_numerics(wall_hydrostatic_pressure=False)
     return scene
 
 

@@ -135,7 +135,9 @@ def test_fluid_entering_a_nozzle_from_outside_is_removed():
     scene.add_tank((0.0, 0.0), (0.3, 0.3))
     scene.add_emitter((0.15, 0.02), (0.0, 1.0), 0.04, 0.5, stop=0.2)  # its buffer: 0.02 <= y < 0.04 over the nozzle
     scene.add_fluid_block((0.2, 0.02), (0.26, 0.04), velocity=(-1.0, 0.0))  # two rows at the buffer's height
-    sim = scene.build(device="cpu", solver="dfsph")
+    # without DFSPH's free-surface pressure: with it the two deficient rows pass the jet outside the buffer's band
+    # (none removed), so that nothing enters the buffer to be removed
+    sim = scene.build(device="cpu", solver="dfsph", free_surface_pressure=False)
     n0 = sim.fluid_count
     e = sim.flow.setup.emitters[0]
     for k in range(1, 9):
@@ -284,7 +286,7 @@ def test_frame_graphs_replay_the_plain_loop(device, solver):
         scene.add_fluid_block((0.0, 0.0), (0.05, 0.04))  # a pool at rest: counts that repeat once the jet is gone
         sim = scene.build(device=device, solver=solver, reorder_every=0)
         sim.frame_graphs = graphs
-        for k in range(1, 13):
+        for k in range(1, 19):
             sim.advance_to(0.02 * k)
         sims.append(sim)
     plain, graphed = sims

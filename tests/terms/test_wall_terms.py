@@ -89,7 +89,10 @@ def test_wall_artificial_viscosity_normal_only_resists_motion_into_the_wall(devi
         scene = ws.Scene(dim=2, spacing=dx, gravity=(0.0, 0.0))
         scene.add_tank(lower=(0.0, 0.0), upper=(0.2, 0.1))
         scene.add_fluid_block(lower=(0.1, 0.5 * dx), upper=(0.1 + dx, 1.5 * dx), velocity=(0.3, -0.3))
-        # the impact term (DFSPH's default) would stop the approach whatever the viscosity: off, to see the latter
+        # the impact term (DFSPH's default) would stop the approach whatever the viscosity: off, to see the latter,
+        # and so DFSPH's free-surface pressure, which holds every deficient particle as the impact term does
+        if solver == "dfsph":
+            numerics["free_surface_pressure"] = False
         sim = scene.build(device=device, solver=solver, c0=10.0, reorder_every=0, wall_impact_pressure=False,
                           **numerics)
         sim.advance(0.002)
@@ -171,8 +174,9 @@ def test_wall_impact_pressure_is_checked():
 def test_dfsph_wall_impact_pressure_stops_a_deficient_particle(device):
     """DFSPH's counterpart: a lone particle (summation density well below rho0, so the plain solve gives it no
     pressure) falling onto the floor is stopped when its density prediction starts from max(rho_i, rho0) while it
-    approaches the wall, and one sliding along the floor is untouched (bitwise)."""
-    common = dict(solver="dfsph", alpha=0.1, wall_artificial_viscosity="normal")
+    approaches the wall, and one sliding along the floor is untouched (bitwise). Without the free-surface pressure
+    (DFSPH's default), which holds every deficient particle at its density and so stops it as well."""
+    common = dict(solver="dfsph", alpha=0.1, wall_artificial_viscosity="normal", free_surface_pressure=False)
     slide_on = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=True, **common)
     slide_off = approaching_particle(device, (1.0, 0.0), wall_impact_pressure=False, **common)
     np.testing.assert_array_equal(slide_on, slide_off)
