@@ -153,7 +153,9 @@ def _tank(U, moving_tank: bool):
 def test_tank_in_uniform_translation_keeps_its_fluid_at_rest_relative_to_it(solver):
     """Galilean invariance: a tank moving at U with its fluid moving along is the resting tank seen from a moving
     frame. The relative velocities and positions stay those of the resting tank (which has its own small start
-    noise), and the tank did move."""
+    noise), and the tank did move. DFSPH's solve leaves velocities of order density_tolerance h / dt (4e-3 m/s here)
+    whose realisation differs between the frames (their sums round differently), so they may add to the resting
+    tank's noise: within 1 % of U on top of it (walls seen at rest while they move would give tenths of U)."""
     U = 0.5
     sim = _tank(U, True).build(device="cpu", solver=solver)
     ref = _tank(U, False).build(device="cpu", solver=solver)
@@ -161,7 +163,8 @@ def test_tank_in_uniform_translation_keeps_its_fluid_at_rest_relative_to_it(solv
     ref.advance(0.1)
     relative = sim.velocities() - np.array([U, 0.0])
     noise = np.abs(ref.velocities()).max()
-    assert np.abs(relative).max() <= 1.5 * noise + 1e-4, (np.abs(relative).max(), noise)
+    allowance = 1e-4 if solver == "wcsph" else 0.01 * U
+    assert np.abs(relative).max() <= 1.5 * noise + allowance, (np.abs(relative).max(), noise)
     np.testing.assert_allclose(sim.positions() - np.array([U * sim.time, 0.0]), ref.positions(), atol=1e-4)
     sim.model.moving.update(sim.clock.time)  # a step places the walls at its start: bring them to the end
     walls = sim.model.boundary_positions.numpy()[:, 0].mean() - ref.model.boundary_positions.numpy()[:, 0].mean()
