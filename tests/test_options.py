@@ -139,7 +139,7 @@ def test_a_checkpoint_of_the_flat_numerics_loads_and_continues_as_it_did(solver)
     """A version-4 checkpoint written by warpsph 0.1.0 with the flat Numerics (an obstacle; DFSPH with a Verlet
     skin) loads with the grouped options and continues as the code that wrote it did (its continuation by 0.02 s is
     stored beside it), within float32 rounding: its masses rho V0 are read as rho dx^dim for the lattice-normalised
-    kernel (the same dynamics, other roundings), and WCSPH's continuity density is now summed with a carry
+    kernel (the same dynamics, other roundings), and WCSPH's continuity density is summed with a carry
     (``State.density_carry``); each moves results by a few ulps. Bounds: WCSPH 1e-5 dx and 1e-5 sqrt(2 g H); DFSPH,
     whose iterative solves amplify rounding (the stored file with its positions moved by one part in 1e7 continues
     1.4-2.2e-5 dx and 0.7-1.2e-4 m/s away from its stored continuation after these 23 substeps), 1e-4 dx and
