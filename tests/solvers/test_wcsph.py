@@ -368,6 +368,8 @@ def test_cpu_and_cuda_agree(device, dim):
         pytest.skip("no CUDA device: nothing to compare the CPU against")
     if device == "cpu":
         pytest.skip("the comparison runs under the cuda:0 parametrisation")
+    if not wp.is_cpu_available():
+        pytest.skip("this Warp install has no CPU compiler (a GPU-only build): no CPU run to compare with")
     sims = {d: small_moving_scene(dim).build(device=d) for d in ("cpu", device)}
     for sim in sims.values():
         run_substeps(sim, 10)
