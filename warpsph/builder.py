@@ -282,10 +282,10 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
                   boundary_positions=boundary_positions, boundary_volumes=boundary_volumes,
                   boundary_normals=boundary_normals, domain=domain, solids=solids, boundary_solids=boundary_solids,
                   grid_dims=grid_dimensions(extent_lo, extent_hi, h, scene.dim), device=wp_device,
-                  flow=_flow_setup.make_flow_setup(scene, num, volume, float(solver_cls.initial_densities(
+                  flow=_flow_setup.make_flow_setup(scene, num, float(solver_cls.initial_densities(
                       np.zeros(1), rho0, num.state_equation, stiffness)[0]), n, len(boundary_positions)))
     if model.flow is not None:
-        _flow_placement.check_flow(scene, volume)  # the emitters' exact layers (V0 known now)
+        _flow_placement.check_flow(scene)  # against the whole scene: the add_ calls' order does not matter
     state = State.from_numpy(positions, velocities, masses, np.arange(n), device=wp_device)
     state.densities.assign((masses / volume).astype(np.float32))  # hydrostatic start (continuity density)
     return model, state

@@ -201,7 +201,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
     layers = wall_layers(h, dx)
     n, nb = particle_counts(scene, ratio)
     if getattr(scene, "emitters", ()):  # the arrays hold the flow's capacity (warpsph.flow.setup)
-        n = fluid_capacity(scene, numerics, dx ** dim, n, nb)[0]  # V0 = dx^dim
+        n = fluid_capacity(scene, numerics, n, nb)[0]
     cells = _grid_cells(scene, h, layers)
     dev = {"two States": 2 * STATE_BYTES * n, "fluid grid": GRID_BYTES_PER_POINT * n + GRID_BYTES_PER_CELL * cells}
     if nb:

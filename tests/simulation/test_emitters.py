@@ -11,7 +11,6 @@ import warp as wp
 
 import warpsph as ws
 from warpsph.flow.emitters import layer, make_emitter
-from warpsph.sph.smoothing_kernels import lattice_kernel_sum
 
 DX = 0.01
 RHO0 = 1000.0
@@ -33,13 +32,13 @@ def jet_scene(dim=2, speed=1.0, size=0.04, stop=0.3, shape="disc", gravity=True)
 @pytest.mark.parametrize("dim,shape", [(2, "disc"), (3, "disc"), (3, "square")])
 @pytest.mark.parametrize("size_over_dx", [1.0, 2.5, 4.0, 7.3, 12.0])
 def test_a_layer_carries_rho0_area_times_its_spacing(dim, shape, size_over_dx):
-    """count particles of rho0 V0 per layer, layers s apart: count V0 = A s (the mass flow rho0 A U exactly), the
-    in-plane step within 25 % of dx (each particle stands for dx^dim: count d_t^(dim-1) s = count dx^dim), the
-    points in the nozzle's plane and inside the effective nozzle (A dx^dim / V0 wide)."""
-    volume = 1.0 / lattice_kernel_sum("wendland_c2", dim, 2.0 * DX, DX)
+    """count particles of rho0 dx^dim per layer, layers s apart: count dx^dim = A s (the mass flow rho0 A U exactly),
+    the in-plane step within 25 % of dx (each particle stands for dx^dim: count d_t^(dim-1) s = count dx^dim), the
+    points in the nozzle's plane and inside the nozzle."""
+    volume = DX ** dim
     normal = np.array([0.3, -1.0, 0.2][:dim])
     e = make_emitter(dim, DX, (0.5,) * dim, normal, size_over_dx * DX, 1.5, shape)
-    lay = layer(e, dim, DX, volume)
+    lay = layer(e, dim, DX)
     area = e.area(dim)
     assert lay.count * volume == pytest.approx(area * lay.spacing, rel=1e-12)
     assert 0.75 <= lay.transverse_step / DX <= 1.34 and lay.period == pytest.approx(lay.spacing / 1.5)
@@ -47,8 +46,7 @@ def test_a_layer_carries_rho0_area_times_its_spacing(dim, shape, size_over_dx):
     n[:dim] = e.normal
     offsets = lay.points - np.pad(np.full(dim, 0.5), (0, 3 - dim))
     np.testing.assert_allclose(offsets @ n, 0.0, atol=1e-12)
-    half = 0.5 * (area * DX ** dim / volume) ** (1.0 / (dim - 1)) if shape == "square" or dim == 2 else \
-        math.sqrt(area * DX ** dim / volume / math.pi)
+    half = 0.5 * area ** (1.0 / (dim - 1)) if shape == "square" or dim == 2 else math.sqrt(area / math.pi)
     reach = np.abs(offsets).max(axis=1) if shape == "square" else np.linalg.norm(offsets, axis=1)
     if shape == "square" and dim == 3:  # along the square's own sides
         reach = np.abs(offsets @ np.linalg.svd(offsets, full_matrices=False)[2][:2].T).max(axis=1)

@@ -4,13 +4,12 @@ A nozzle of area A (a disc of diameter ``size`` or a square of side ``size``; in
 per metre of depth) at ``center`` injects fluid of density rho0 at ``speed`` U along its unit ``normal`` during
 [start, stop): the mass flow is rho0 A U (kg/s; kg/(s m) in 2D).
 
-The fluid arrives as layers of particles, one every T seconds, each a lattice in the nozzle's plane. A particle of
-volume V0 carries m = rho0 V0; the builder's V0 is dx^dim (its kernel is normalised on the lattice, so a dx lattice
-at rest density carries rho0 per volume). The layer covers the effective area A_eff = A dx^dim / V0 (A itself for
-the builder's V0; ``layer`` takes any V0), sampled by ``count`` points of a lattice of step d_t close to dx (the
-nozzle tiled exactly: count d_t^(dim-1) = A_eff), and the layers are s = dx^dim / d_t^(dim-1) apart along the normal,
-so each particle stands for the volume dx^dim of a block's particle (summation density rho0 up to the lattice's
-slight anisotropy). Then one layer carries count rho0 V0 = rho0 A s and T = s / U gives the mass flow rho0 A U
+The fluid arrives as layers of particles, one every T seconds, each a lattice in the nozzle's plane. A particle
+carries m = rho0 dx^dim, the mass of the volume dx^dim it fills (the kernel is normalised on the lattice,
+``warpsph.builder``). The layer tiles the nozzle's area A exactly with ``count`` points of a lattice of step d_t
+close to dx (count d_t^(dim-1) = A), and the layers are s = dx^dim / d_t^(dim-1) apart along the normal, so each
+particle stands for the volume dx^dim of a block's particle (summation density rho0 up to the lattice's slight
+anisotropy). Then one layer carries count rho0 dx^dim = rho0 A s and T = s / U gives the mass flow rho0 A U
 exactly.
 
 Layer k (k = 1, 2, ...) is the fluid that crossed the nozzle during [start + (k - 1) T, start + k T): it appears at
@@ -153,20 +152,19 @@ def _disc_offsets(radius: float, spacing: float) -> tuple[np.ndarray, float]:
     return best[1], best[2]
 
 
-def layer(emitter: Emitter, dim: int, spacing: float, volume: float) -> Layer:
-    """The layer lattice of ``emitter`` (module docstring) for particle spacing dx = ``spacing`` (m) and lattice
-    volume V0 = ``volume`` (m^dim)."""
-    area_eff = emitter.area(dim) * spacing ** dim / volume  # A_eff, m^(dim-1)
+def layer(emitter: Emitter, dim: int, spacing: float) -> Layer:
+    """The layer lattice of ``emitter`` (module docstring) for particle spacing dx = ``spacing`` (m)."""
+    area = emitter.area(dim)  # A, m^(dim-1)
     axes = transverse_axes(np.asarray(emitter.normal), dim)
     if dim == 2:
-        offsets, step = _segment_offsets(area_eff, spacing)
+        offsets, step = _segment_offsets(area, spacing)
         local = offsets[:, None] * axes[0][None, :]
     elif emitter.shape == "square":
-        offsets, step = _segment_offsets(math.sqrt(area_eff), spacing)
+        offsets, step = _segment_offsets(math.sqrt(area), spacing)
         a, b = np.meshgrid(offsets, offsets, indexing="ij")
         local = a.reshape(-1, 1) * axes[0] + b.reshape(-1, 1) * axes[1]
     else:
-        q, step = _disc_offsets(math.sqrt(area_eff / math.pi), spacing)
+        q, step = _disc_offsets(math.sqrt(area / math.pi), spacing)
         local = q[:, :1] * axes[0] + q[:, 1:] * axes[1]
     center = np.zeros(3)
     center[:dim] = emitter.center

@@ -17,9 +17,9 @@ from ..geometry import placement as mesh_placement
 from .emitters import layer
 
 
-def first_layer_points(emitter, dim: int, spacing: float, volume: float | None = None) -> np.ndarray:
+def first_layer_points(emitter, dim: int, spacing: float) -> np.ndarray:
     """(count, 3) m: where the first layer's particles appear (s/2 along the normal from the nozzle's lattice)."""
-    lay = layer(emitter, dim, spacing, spacing ** dim if volume is None else volume)
+    lay = layer(emitter, dim, spacing)
     n = np.zeros(3)
     n[:dim] = emitter.normal
     return lay.points + 0.5 * lay.spacing * n
@@ -33,10 +33,10 @@ def _inside(points: np.ndarray, lower, upper, dim: int, grow: float) -> np.ndarr
     return inside
 
 
-def check_emitter(scene, emitter, volume: float | None = None, caller: str = "add_emitter") -> None:
+def check_emitter(scene, emitter, caller: str = "add_emitter") -> None:
     """ValueError naming the emitter's parameters if its first layer is misplaced in ``scene`` (module docstring)."""
     dim, dx = scene.dim, scene.spacing
-    pts = first_layer_points(emitter, dim, dx, volume)
+    pts = first_layer_points(emitter, dim, dx)
     where = f"the emitter at center = {emitter.center} (normal {tuple(round(v, 6) for v in emitter.normal)}, size " \
             f"{emitter.size:g} m)"
     tol = 1e-9 * max(1.0, float(np.max(np.abs(pts))))
@@ -81,9 +81,9 @@ def check_sink(scene, sink, caller: str = "add_sink") -> None:
                              f"[{block.lower}, {block.upper}], which would be removed at once; make them apart")
 
 
-def check_flow(scene, volume: float | None = None, caller: str = "build") -> None:
-    """Every emitter and sink of ``scene`` against the whole scene (``volume``: V0 in m^dim, or None for dx^dim)."""
+def check_flow(scene, caller: str = "build") -> None:
+    """Every emitter and sink of ``scene`` against the whole scene."""
     for sink in scene.sinks:
         check_sink(scene, sink, caller)
     for emitter in scene.emitters:
-        check_emitter(scene, emitter, volume, caller)
+        check_emitter(scene, emitter, caller)

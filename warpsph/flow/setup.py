@@ -82,13 +82,13 @@ class FlowSetup:
         return len(self.removal_lower) > 0
 
 
-def fluid_capacity(scene, numerics, volume: float, fluid_count: int, boundary_count: int) -> tuple[int, bool]:
-    """(C, capped): the fluid particles the run's arrays hold (module docstring) for ``scene`` with lattice volume
-    ``volume`` (V0, m^dim), ``fluid_count`` particles at the start and ``boundary_count`` wall particles (counted
+def fluid_capacity(scene, numerics, fluid_count: int, boundary_count: int) -> tuple[int, bool]:
+    """(C, capped): the fluid particles the run's arrays hold (module docstring) for ``scene`` with ``fluid_count``
+    particles at the start and ``boundary_count`` wall particles (counted
     against ``numerics.max_particles``). ValueError naming ``max_particles`` for an emitter without a stop and no
     cap, or a cap below the starting fluid."""
     dim, dx = scene.dim, scene.spacing
-    totals = [(layer_total(e, lay.period), lay.count) for e in scene.emitters for lay in (layer(e, dim, dx, volume),)]
+    totals = [(layer_total(e, lay.period), lay.count) for e in scene.emitters for lay in (layer(e, dim, dx),)]
     unbounded = [k for k, (total, _) in enumerate(totals) if total is None]
     needed = fluid_count + sum(total * count for total, count in totals if total is not None)
     limit = numerics.max_particles
@@ -107,10 +107,9 @@ def fluid_capacity(scene, numerics, volume: float, fluid_count: int, boundary_co
     return needed, False
 
 
-def make_flow_setup(scene, numerics, volume: float, initial_density: float, fluid_count: int,
+def make_flow_setup(scene, numerics, initial_density: float, fluid_count: int,
                     boundary_count: int) -> FlowSetup | None:
-    """The ``FlowSetup`` of ``scene`` (None without emitters, sinks or open sides): ``volume`` V0 (m^dim),
-    ``initial_density`` the solver's density at zero pressure (kg/m^3), ``fluid_count`` the fluid particles at the
+    """The ``FlowSetup`` of ``scene`` (None without emitters, sinks or open sides): ``initial_density`` the solver's density at zero pressure (kg/m^3), ``fluid_count`` the fluid particles at the
     start, ``boundary_count`` the wall particles (counted against ``max_particles``)."""
     if not (scene.emitters or scene.sinks or scene.open_sides):
         return None
@@ -118,7 +117,7 @@ def make_flow_setup(scene, numerics, volume: float, initial_density: float, flui
     h = numerics.support_ratio * dx
     emitters = []
     for e in scene.emitters:
-        lay = layer(e, dim, dx, volume)
+        lay = layer(e, dim, dx)
         normal = np.zeros(3)
         normal[:dim] = e.normal
         axes = np.zeros((2, 3))
@@ -128,8 +127,8 @@ def make_flow_setup(scene, numerics, volume: float, initial_density: float, flui
         reach = float(np.max(np.linalg.norm(lateral, axis=1) if disc else np.abs(lateral))) + 0.5 * lay.transverse_step
         total = layer_total(e, lay.period)
         until = np.inf if total is None else e.start + (total + 1) * lay.period + h / e.speed
-        emitters.append(EmitterSetup(e, lay, normal, initial_density * volume, initial_density, total, axes, reach,
+        emitters.append(EmitterSetup(e, lay, normal, initial_density * dx ** dim, initial_density, total, axes, reach,
                                      h, float(until)))
-    capacity, capped = fluid_capacity(scene, numerics, volume, fluid_count, boundary_count)
+    capacity, capped = fluid_capacity(scene, numerics, fluid_count, boundary_count)
     lower, upper = removal_boxes(scene.sinks, scene.open_sides, scene.tank, dim)
     return FlowSetup(tuple(emitters), lower, upper, int(capacity), capped)
