@@ -6,6 +6,7 @@ quadratures are done in float64 numpy on the host from those float32 values.
 """
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -281,3 +282,71 @@ def test_lattice_kernel_sum(name, dim):
     r = np.sqrt(sum(gg.ravel() ** 2 for gg in grids))
     direct = np.sum(eval_scalar("w", name, dim, r, H, "cpu"))
     assert lattice_kernel_sum(name, dim, H, s) == pytest.approx(direct, rel=1e-5)
+
+
+# --------------------------------------------------------------------------------------
+# Lattice normalisation: the scaled functions
+# --------------------------------------------------------------------------------------
+@functools.cache
+def _unique_eval_kernel(func, gradient: bool):
+    """An evaluation kernel of ``func`` in a module of its own (this test module is not recompiled for it)."""
+    if gradient:
+        @wp.kernel(enable_backward=False, module="unique")
+        def eval_grad_unique(x: wp.array(dtype=wp.vec3), r: wp.array(dtype=float), h: float,
+                             out: wp.array(dtype=wp.vec3)):
+            i = wp.tid()
+            out[i] = wp.static(func)(x[i], r[i], h)
+
+        return eval_grad_unique
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def eval_scalar_unique(r: wp.array(dtype=float), h: float, out: wp.array(dtype=float)):
+        i = wp.tid()
+        out[i] = wp.static(func)(r[i], h)
+
+    return eval_scalar_unique
+
+
+@pytest.mark.parametrize("name, dim", CASES, ids=CASE_IDS)
+def test_lattice_normalised_functions_sum_to_one_over_the_lattice(device, name, dim):
+    """kernel_functions(name, dim, s) with s = lattice_normalisation: W, grad W and lap W are the continuum kernel's
+    times s (one float32 rounding), and the lattice of spacing dx sums s W to exactly 1 / dx^dim."""
+    dx = H / 2.0
+    s = K.lattice_normalisation(name, dim, H, dx)
+    assert 0.9 < s < 1.1 and s != 1.0
+    assert s == pytest.approx(1.0 / (dx ** dim * lattice_kernel_sum(name, dim, H, dx)), rel=1e-12)
+    scaled = kernel_functions(name, dim, s)
+    assert scaled is kernel_functions(name, dim, s)  # made once per scale
+    base = kernel_functions(name, dim)
+    n = int(np.floor(H / dx))
+    grids = np.meshgrid(*([np.arange(-n, n + 1) * dx] * dim), indexing="ij")
+    x = np.zeros((grids[0].size, 3))
+    for a in range(dim):
+        x[:, a] = grids[a].ravel()
+    r = np.linalg.norm(x, axis=1)
+    fields = [("w", scaled.w, base.w), ("grad", scaled.grad_w, base.grad_w)]
+    if base.lap_w is not None:
+        fields.append(("lap", scaled.lap_w, base.lap_w))
+    for what, f_scaled, f_base in fields:
+        values = []
+        for func in (f_scaled, f_base):
+            kernel = _unique_eval_kernel(func, what == "grad")
+            if what == "grad":
+                out = wp.zeros(len(x), dtype=wp.vec3, device=device)
+                wp.launch(kernel, dim=len(x), device=device,
+                          inputs=[wp.array(x.astype(np.float32), dtype=wp.vec3, device=device),
+                                  wp.array(r.astype(np.float32), dtype=float, device=device), float(H), out])
+            else:
+                out = wp.zeros(len(r), dtype=float, device=device)
+                wp.launch(kernel, dim=len(r), device=device,
+                          inputs=[wp.array(r.astype(np.float32), dtype=float, device=device), float(H), out])
+            values.append(out.numpy().astype(np.float64))
+        np.testing.assert_allclose(values[0], s * values[1], rtol=2e-7, atol=1e-30, err_msg=what)
+        if what == "w":
+            assert np.sum(values[0]) * dx ** dim == pytest.approx(1.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0, float("nan"), float("inf"), True, "1"])
+def test_bad_scale_is_refused(scale):
+    with pytest.raises(ValueError, match="scale"):
+        kernel_functions("wendland_c2", 2, scale)
