@@ -271,7 +271,8 @@ def build(scene, device=None, solver: str = "wcsph", **numerics) -> tuple[Model,
         chebyshev=num.solver == "dfsph" and num.chebyshev_spectral_radius > 0.0,
         terms=_terms.active_terms(_terms.TermSetup(num, scene.kinematic_viscosity, has_boundary, laplacian_scale,
                                                    scene.surface_tension, scene.adhesion)),
-        solver=num.solver, moving_walls=moving, kernel_scale=kernel_scale)
+        solver=num.solver, moving_walls=moving, kernel_scale=kernel_scale,
+        fast_math=bool(num.fast_math))
     coefficients = Coefficients(
         stiffness=wp.array([stiffness], dtype=wp.float32, device=wp_device),
         kinematic_viscosity=wp.array([scene.kinematic_viscosity], dtype=wp.float32, device=wp_device),

@@ -230,15 +230,19 @@ class LaunchReplays:
         record on the CPU, cut into ranges over ``threads`` host threads where ``split`` says how."""
         self.command(kernel, dim, inputs, taped, split)()
 
-    def command(self, kernel, dim: int, inputs: list, taped: bool = True, split: Split | None = None):
+    def command(self, kernel, dim: int, inputs: list, taped: bool = True, split: Split | None = None,
+                block: bool = False):
         """The launch of ``kernel`` over ``dim`` threads with ``inputs`` as a callable of no arguments, for a loop
         that runs it many times: on the CPU the record's replay, else ``wp.launch``. ``taped``: whether a
         ``wp.Tape`` recording now must record the launch (then it is a plain launch); False for launches kept off
         tapes (``record_tape=False``), which replay under a tape too. ``split``: how the launch may be cut into
-        ranges of threads run on ``threads`` host threads at once (module docstring); None: one range. Inside
-        ``recording_launches`` every call is also logged."""
+        ranges of threads run on ``threads`` host threads at once (module docstring); None: one range. ``block``:
+        the launch is one thread block of ``dim`` threads for a kernel of tile operations (``wp.tid()`` gives
+        (0, lane)), never split. Inside ``recording_launches`` every call is also logged."""
         ranges = split_ranges(self.threads, dim)
-        if split is not None and ranges > 1 and not (taped and recording_tape() is not None):
+        if block:
+            run = self._command(kernel, (1, int(dim)), inputs, taped, block_dim=int(dim))
+        elif split is not None and ranges > 1 and not (taped and recording_tape() is not None):
             run = self._split_command(kernel, int(dim), inputs, split, ranges)
         else:
             run = self._command(kernel, dim, inputs, taped)
@@ -253,19 +257,21 @@ class LaunchReplays:
 
         return logged
 
-    def _command(self, kernel, dim: int, inputs: list, taped: bool):
+    def _command(self, kernel, dim, inputs: list, taped: bool, block_dim: int | None = None):
+        """``dim``: threads, or (1, block_dim) for one block of ``block_dim`` threads."""
+        blocks = {"block_dim": block_dim} if block_dim else {}
         if not self.replaying or (taped and recording_tape() is not None):
             extra = {"block_dim": CUDA_BLOCK_DIM} if CUDA_BLOCK_DIM and self.device.is_cuda else {}
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
-                                     record_tape=taped, **extra)
+                                     record_tape=taped, **{**extra, **blocks})
         key = _record_key(kernel, dim, inputs)
         if key is None:
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
-                                     record_tape=taped)
+                                     record_tape=taped, **blocks)
         entry = self._records.get(key)
         if entry is None:
             self._make_room()
-            record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+            record = wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True, **blocks)
             entry = self._records[key] = (record.launch, list(inputs))
         return entry[0]
 

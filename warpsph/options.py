@@ -150,6 +150,10 @@ class CommonOptions:
     #: the calling thread; the results have the same bits for every count; ignored on CUDA; None: by device
     #: (``default_cpu_threads``) (docs/performance.md#cpu-threads)
     cpu_threads: int | None = None
+    #: compile the neighbour passes for CUDA with nvcc's fast math (approximate division and square root, denormals
+    #: flushed to zero; the CPU build ignores it); False: IEEE division and square root on CUDA too
+    #: (docs/performance.md#fast-math)
+    fast_math: bool = True
 
 
 @dataclass(frozen=True)
@@ -452,7 +456,8 @@ def _resolve_common(o: CommonOptions, dim: int) -> CommonOptions:
         viscous_factor=_check_time_step_factor("viscous_factor", o.viscous_factor),
         max_dt=_check_time_step_factor("max_dt", o.max_dt), reorder_every=o.reorder_every,
         max_particles=max_particles, allow_unstable=check_bool("allow_unstable", o.allow_unstable),
-        clamp_policy=o.clamp_policy, surface_tension_model=o.surface_tension_model, cpu_threads=cpu_threads)
+        clamp_policy=o.clamp_policy, surface_tension_model=o.surface_tension_model, cpu_threads=cpu_threads,
+        fast_math=check_bool("fast_math", o.fast_math))
 
 
 def _check_stability(solver: str, common: CommonOptions, solver_options) -> None:

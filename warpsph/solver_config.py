@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warp as wp
+
 from . import terms as _terms
 from .sph.smoothing_kernels import kernel_functions as _kernel_functions
 
@@ -43,6 +45,8 @@ class SolverConfig:
         solver: the solver the kernels are for (``"wcsph"`` or ``"dfsph"``)
         moving_walls: some solid moves (``warpsph.motion``): the wall particles carry their own velocity and
             acceleration, which the fluid-wall pairs and the wall extrapolation read (``warpsph.boundary.moving``)
+        fast_math: the neighbour passes (``pass_kernel``) compile for CUDA with nvcc's fast math
+            (``Numerics.fast_math``; the CPU build ignores it)
     """
 
     dim: int
@@ -65,6 +69,13 @@ class SolverConfig:
     solver: str = "wcsph"
     moving_walls: bool = False
     kernel_scale: float = 1.0
+    fast_math: bool = False
+
+    def pass_kernel(self, **options):
+        """The ``wp.kernel`` decorator of a neighbour pass built for this config: a module of its own
+        (``module="unique"``), compiled for CUDA with nvcc's fast math where ``fast_math`` is on (approximate division
+        and square root, denormals flushed; docs/performance.md#fast-math). ``options``: ``wp.kernel``'s others."""
+        return wp.kernel(module="unique", module_options={"fast_math": bool(self.fast_math)}, **options)
 
     def kernel_functions(self):
         """The ``KernelFunctions`` the kernels compiled for this config use: ``kernel``'s in ``dim``, times

@@ -369,3 +369,28 @@ def test_wall_pressure_takes_the_walls_acceleration(wall_sums):
     scale = 1000 * 9.81 * 0.1
     np.testing.assert_allclose(walls[0][floor], walls[1][floor], atol=2e-3 * scale)
     assert np.abs(walls[2][floor] - walls[1][floor]).max() > 0.05 * scale
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_moving_solids_keep_their_wall_pairs_in_a_run(device, solver):
+    """A run (``advance_to``, whatever frame graphs the device defaults to) keeps every fluid-wall pair within h and
+    ends where plain substeps do: on CUDA frame graphs are off where solids move (the walls' hash grid rebuilt
+    inside a captured graph replayed with almost none of the walls in its cells), and switching them on is refused."""
+    sims = [_box_scene(motion.Oscillation("x", 0.01, 1.0)).build(device=device, solver=solver, reorder_every=0)
+            for _ in range(2)]
+    sims[1].frame_graphs = False
+    if device.startswith("cuda"):
+        assert sims[0].frame_graphs is False
+        with pytest.raises(ValueError, match="frame_graphs"):
+            sims[0].frame_graphs = True
+    for sim in sims:
+        sim.advance_to(0.02)
+    nl = sims[0].solver.search.neighbour_list
+    # the list of the run's last substep, on that substep's positions (the State before it) and walls
+    x_last, walls = sims[0]._next.positions.numpy(), sims[0].model.boundary_positions.numpy()
+    entries, counts = nl.entries.numpy(), nl.wall_counts.numpy()
+    slots = entries.shape[0]
+    pairs = [(i, entries[slots - 1 - s, i]) for i in range(len(x_last)) for s in range(counts[i])]
+    assert len(pairs) > 0
+    assert all(np.linalg.norm(x_last[i] - walls[k]) < 1.0001 * sims[0].model.support_radius for i, k in pairs)
+    np.testing.assert_array_equal(sims[0].positions(), sims[1].positions())

@@ -109,7 +109,7 @@ def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True):
 
     walls_loop = wall_neighbours(form, scatter_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def wall_scatter(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -152,7 +152,7 @@ def make_finish_kernel(cfg: SolverConfig):
     mirrored_velocity = cfg.mirrored_wall_velocity
     moving = bool(cfg.moving_walls)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def wall_finish(
         wall_weight: wp.array(dtype=wp.float32),  # in, sum_f W_kf, 1/m^dim, (Nb,)
         wall_pressure_sum: wp.array(dtype=wp.float32),  # in, Pa/m^dim, (Nb,)
@@ -205,7 +205,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
 
     fluid_around = points_around(form, gather_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def wall_gather(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,), the points the fluid grid was built on

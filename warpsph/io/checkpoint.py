@@ -334,6 +334,9 @@ def load(path, device, rebuild):
         # and before Numerics.gradient_cache existed DFSPH recomputed its gradients: the same values
         meta["numerics"].setdefault("gradient_cache", False)
         numerics.setdefault("gradient_cache", False)
+        # and before Numerics.fast_math existed the CUDA passes had IEEE division and square root
+        meta["numerics"].setdefault("fast_math", False)
+        numerics.setdefault("fast_math", False)
         # and before Numerics.wall_hydrostatic_pressure existed DFSPH's walls had none
         meta["numerics"].setdefault("wall_hydrostatic_pressure", False)
         numerics.setdefault("wall_hydrostatic_pressure", False)

@@ -226,7 +226,7 @@ def make_build_kernel(cfg):
     pim = PeriodicImages.of(cfg)
     images = pim.count
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @cfg.pass_kernel(enable_backward=False)
     def build_neighbour_list(
         fluid_grid: wp.uint64,
         sorted_positions: wp.array(dtype=wp.vec3),  # m, (N,), fluid positions in the grid's order
@@ -291,7 +291,7 @@ def make_filter_kernel(cfg):
     list's order, fluid and walls, into the step's list."""
     ef = entry_functions(cfg)
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @cfg.pass_kernel(enable_backward=False)
     def filter_neighbour_list(
         fluid_grid: wp.uint64,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -339,7 +339,7 @@ def make_mark_listed_walls_kernel(cfg):
     zeroed before). Every write stores the same 1, so the result does not depend on the threads' order."""
     ef = entry_functions(cfg)
 
-    @wp.kernel(module="unique", enable_backward=False)
+    @cfg.pass_kernel(enable_backward=False)
     def mark_listed_walls(
         entries: wp.array2d(dtype=wp.int32),  # (K, N), the step's list
         wall_counts: wp.array(dtype=wp.int32),  # (N,)

@@ -135,7 +135,7 @@ def make_normals_pass(cfg, walls_in_colour: bool, rest_volumes: bool):
     fluid_sum = fluid_neighbours(form, colour_fluid_pair)
     wall_sum = wall_neighbours(form, colour_wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def surface_normals_pass(nb: Neighbours, positions: wp.array(dtype=wp.vec3), masses: wp.array(dtype=wp.float32),
                              densities: wp.array(dtype=wp.float32), walls: Walls, grad_scale: float,
                              rest_density: float, fields: TermFields):
@@ -206,7 +206,7 @@ def make_curvature_pass(cfg, depth_ratio: float):
 
     fluid_sum = fluid_neighbours(form, curvature_fluid_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def surface_curvature_pass(nb: Neighbours, positions: wp.array(dtype=wp.vec3), masses: wp.array(dtype=wp.float32),
                                densities: wp.array(dtype=wp.float32), walls: Walls, grad_scale: float,
                                rest_density: float, fields: TermFields):
@@ -245,7 +245,7 @@ def make_band_curvature_pass(cfg):
 
     fluid_sum = fluid_neighbours(form, band_fluid_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def surface_band_curvature_pass(nb: Neighbours, positions: wp.array(dtype=wp.vec3),
                                     masses: wp.array(dtype=wp.float32), densities: wp.array(dtype=wp.float32),
                                     walls: Walls, grad_scale: float, rest_density: float, fields: TermFields):

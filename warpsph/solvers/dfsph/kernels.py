@@ -34,6 +34,9 @@ RESIDUAL_STEPS_PER_THRESHOLD = float(2 ** 20)
 #: residual pass took 0.83 ms, four times the correction pass over the same neighbours); the sum is the same integer
 RESIDUAL_PARTS = 1024
 
+#: threads of the one block that adds the residual's parts (``solver_condition``): 4 parts per thread
+CONDITION_THREADS = 256
+
 #: how the neighbour passes split over CPU threads (``warpsph.launches.Split``, by the argument names of the
 #: kernels below): the ``Neighbours`` first, the source pass's residual parts (int64 adds), the non-pressure pass's two
 #: atomic maxima; the density-factor and correction passes write only their particle's values
@@ -186,7 +189,7 @@ def make_density_factor_kernel(cfg: SolverConfig):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def density_factor(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -280,7 +283,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def source_pass(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -371,7 +374,7 @@ def make_correction_kernel(cfg: SolverConfig):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def correction_pass(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -506,48 +509,19 @@ def solver_condition(
     most: wp.array(dtype=wp.int32),  # (1,), the largest single solve since the start
 ):
     """Loop condition of Algs. 2-3: iterate while (mean error > eta or iterations < min) and iterations < max. When
-    the solve ends on an active step, its iteration count goes into the statistics (a no-op step leaves them)."""
+    the solve ends on an active step, its iteration count goes into the statistics (a no-op step leaves them).
+    Launched as one block of ``CONDITION_THREADS`` threads (``condition_launch``)."""
+    _block, lane = wp.tid()
+    # one block of CONDITION_THREADS threads adds the parts (a tree in shared memory: the integer sum is exact in any
+    # order) and zeroes them; one thread summing them in a loop took 24 us per launch at 1e6 on an H200
+    parts = wp.tile_load(residual_parts, shape=RESIDUAL_PARTS)
+    residual_sum = wp.tile_extract(wp.tile_sum(parts), 0)
+    wp.tile_store(residual_parts, wp.tile_zeros(shape=RESIDUAL_PARTS, dtype=wp.int64))
+    if lane != 0:
+        return
     n = iterations[0] + increment
     iterations[0] = n
     eta = residual_threshold(tolerance, dt_reference[0], per_time)
-    residual_sum = wp.int64(0)
-    # 16 independent loads per iteration, so one thread has them in flight together instead of waiting on each
-    # (a plain loop over the parts took 51 us per launch at 1e6 on an H200); the integer sum is exact in any order
-    for block in range(RESIDUAL_PARTS // 16):
-        b = block * 16
-        s0 = residual_parts[b + 0]
-        s1 = residual_parts[b + 1]
-        s2 = residual_parts[b + 2]
-        s3 = residual_parts[b + 3]
-        s4 = residual_parts[b + 4]
-        s5 = residual_parts[b + 5]
-        s6 = residual_parts[b + 6]
-        s7 = residual_parts[b + 7]
-        s8 = residual_parts[b + 8]
-        s9 = residual_parts[b + 9]
-        s10 = residual_parts[b + 10]
-        s11 = residual_parts[b + 11]
-        s12 = residual_parts[b + 12]
-        s13 = residual_parts[b + 13]
-        s14 = residual_parts[b + 14]
-        s15 = residual_parts[b + 15]
-        residual_sum += ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7)) + (((s8 + s9) + (s10 + s11)) + ((s12 + s13) + (s14 + s15)))
-        residual_parts[b + 0] = wp.int64(0)
-        residual_parts[b + 1] = wp.int64(0)
-        residual_parts[b + 2] = wp.int64(0)
-        residual_parts[b + 3] = wp.int64(0)
-        residual_parts[b + 4] = wp.int64(0)
-        residual_parts[b + 5] = wp.int64(0)
-        residual_parts[b + 6] = wp.int64(0)
-        residual_parts[b + 7] = wp.int64(0)
-        residual_parts[b + 8] = wp.int64(0)
-        residual_parts[b + 9] = wp.int64(0)
-        residual_parts[b + 10] = wp.int64(0)
-        residual_parts[b + 11] = wp.int64(0)
-        residual_parts[b + 12] = wp.int64(0)
-        residual_parts[b + 13] = wp.int64(0)
-        residual_parts[b + 14] = wp.int64(0)
-        residual_parts[b + 15] = wp.int64(0)
     average = float(wp.float64(residual_sum) * wp.float64(eta)
                     / (wp.float64(RESIDUAL_STEPS_PER_THRESHOLD) * wp.float64(particle_count)))
     if active[0] != 0:
@@ -615,7 +589,7 @@ def make_nonpressure_kernel(cfg: SolverConfig):
     wall_sum = (wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair)
                 if wall_terms is not None and cfg.has_boundary else None)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def nonpressure_pass(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)

@@ -90,6 +90,7 @@ from ...terms.context import prepass_kernels, term_fields
 from ..base import Solver
 from ..step_checks import check_dt, check_states
 from .kernels import (
+    CONDITION_THREADS,
     CORRECTION_SPLIT,
     FACTOR_SPLIT,
     NONPRESSURE_SPLIT,
@@ -354,7 +355,11 @@ class DFSPHSolver(Solver):
         launches = self._launches
         source = launches.command(kernel, N, source_inputs, split=SOURCE_SPLIT)
         correct = launches.command(self._correction_kernel, N, correction_inputs, split=CORRECTION_SPLIT)
-        conditions = [launches.command(solver_condition, 1, inputs) for inputs in condition_inputs]
+        # one block adds the residual's parts: of CONDITION_THREADS threads on CUDA, of one on the CPU (which runs a
+        # block's threads one after another)
+        condition_threads = CONDITION_THREADS if m.device.is_cuda else 1
+        conditions = [launches.command(solver_condition, condition_threads, inputs, block=True)
+                      for inputs in condition_inputs]
         mark = source  # the warm start's marking pass: its k_i are read only by the particle's own warm start
         accelerate = None
         if not divergence and m.config.chebyshev:  # the Chebyshev increment from the Jacobi one, before each correction

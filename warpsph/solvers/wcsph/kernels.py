@@ -80,7 +80,7 @@ def make_density_kernel(cfg: SolverConfig):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def density_pass(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -119,7 +119,7 @@ def make_pressure_kernel(cfg: SolverConfig):
     """For continuity density: p_i = EOS(rho_i) from the integrated density (no neighbour loop)."""
     eos = pressure_function(cfg.state_equation)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def pressure_pass(
         densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
         rest_density: float,  # kg/m^3
@@ -200,7 +200,7 @@ def make_acceleration_kernel(cfg: SolverConfig):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def acceleration_pass(
         nb: Neighbours,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
@@ -341,7 +341,7 @@ def make_continuity_kernel(cfg: SolverConfig):
     fluid_sum = fluid_neighbours(form, fluid_pair)
     wall_sum = wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair)
 
-    @wp.kernel(module="unique")
+    @cfg.pass_kernel()
     def continuity_drift(
         nb: Neighbours,
         positions_in: wp.array(dtype=wp.vec3),  # x_n, m, (N,)
