@@ -110,9 +110,7 @@ class Simulation(ClockReadings):
             for the reordering points (every reorder_every substeps, rounded to a batch). If a capture or launch
             fails the simulation warns and continues without graphs. Default: True on CUDA (H100, 3D dam break,
             steady state: WCSPH 0.89x at 64k fluid particles, DFSPH 0.95x, both 1.0x at 1M; DFSPH's Pareto runs
-            0.7-0.8x at 4k-32k, where launches dominate); False on the CPU (measured no faster there), and on CUDA
-            where solids move (the walls' hash grid rebuilt inside a CUDA graph does not replay correctly; setting it
-            True there is a ValueError).
+            0.7-0.8x at 4k-32k, where launches dominate); False on the CPU (measured no faster there).
 
     Checkpoints: ``save(path)`` and ``Simulation.load(path)``; see ``warpsph.io.checkpoint`` for what is and is not
     restored.
@@ -149,11 +147,7 @@ class Simulation(ClockReadings):
         self.retry_diverged_frames = retry_diverged_frames
         self.cfl_halvings = 0
         # on by default where graph replay of substeps was measured to pay: CUDA, both solvers (docs/performance.md)
-        # not where solids move on CUDA: their walls' wp.HashGrid is rebuilt every substep, and rebuilt inside a CUDA
-        # graph capture it replays as a grid whose cells hold almost none of the walls (Warp 1.20.1; the wave tank
-        # at d/20 found 212 of its 6472 fluid-wall pairs and blew up in its first substep)
-        self._graphs_allowed = not (wp.get_device(model.device).is_cuda and model.moving is not None)
-        self.frame_graphs = wp.get_device(model.device).is_cuda and self._graphs_allowed
+        self.frame_graphs = wp.get_device(model.device).is_cuda
         self._frame_graphs = {}  # ids of what a capture bakes in -> (graph, those objects)
         #: the most fluid particles found inside obstacle boxes at one divergence-guard check (once per batch of
         #: substeps; 0 in a healthy run: the wall particles keep the fluid about dx/2 outside an obstacle)
@@ -215,10 +209,6 @@ class Simulation(ClockReadings):
     def frame_graphs(self, value: bool) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"frame_graphs must be True or False; got {value!r}")
-        if value and not self._graphs_allowed:
-            raise ValueError("frame_graphs must be False on CUDA in a scene with moving solids: their walls' hash grid "
-                             "is rebuilt every substep, which a captured CUDA graph does not replay correctly "
-                             "(docs/moving_boundaries.md#limits)")
         self._frame_graphs_on = bool(value)
 
     # ---- checkpoints ----------------------------------------------------------------------------------------

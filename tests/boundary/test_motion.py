@@ -372,17 +372,14 @@ def test_wall_pressure_takes_the_walls_acceleration(wall_sums):
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
-def test_moving_solids_keep_their_wall_pairs_in_a_run(device, solver):
-    """A run (``advance_to``, whatever frame graphs the device defaults to) keeps every fluid-wall pair within h and
-    ends where plain substeps do: on CUDA frame graphs are off where solids move (the walls' hash grid rebuilt
-    inside a captured graph replayed with almost none of the walls in its cells), and switching them on is refused."""
+def test_moving_solids_keep_their_wall_pairs_in_frame_graphs(device, solver):
+    """A run replayed from captured graphs (``frame_graphs``) rebuilds the walls' grid in every substep, after the
+    fluid's: every listed fluid-wall pair lies within h and the run ends where plain substeps do. (Warp's
+    HashGrid.build replays a shared host copy of the descriptor, warpsph.neighbours.grid: without the restore the
+    walls' grid replayed as the fluid's on CUDA, and a wave tank kept 212 of 6472 wall pairs.)"""
     sims = [_box_scene(motion.Oscillation("x", 0.01, 1.0)).build(device=device, solver=solver, reorder_every=0)
             for _ in range(2)]
-    sims[1].frame_graphs = False
-    if device.startswith("cuda"):
-        assert sims[0].frame_graphs is False
-        with pytest.raises(ValueError, match="frame_graphs"):
-            sims[0].frame_graphs = True
+    sims[0].frame_graphs, sims[1].frame_graphs = True, False
     for sim in sims:
         sim.advance_to(0.02)
     nl = sims[0].solver.search.neighbour_list
@@ -392,5 +389,30 @@ def test_moving_solids_keep_their_wall_pairs_in_a_run(device, solver):
     slots = entries.shape[0]
     pairs = [(i, entries[slots - 1 - s, i]) for i in range(len(x_last)) for s in range(counts[i])]
     assert len(pairs) > 0
-    assert all(np.linalg.norm(x_last[i] - walls[k]) < 1.0001 * sims[0].model.support_radius for i, k in pairs)
+    assert all(0 <= k < len(walls) and np.linalg.norm(x_last[i] - walls[k]) < 1.0001 * sims[0].model.support_radius
+               for i, k in pairs)
     np.testing.assert_array_equal(sims[0].positions(), sims[1].positions())
+
+
+def test_interleaved_simulations_in_frame_graphs_end_where_each_alone_does(device):
+    """Two simulations advanced in turn, each replaying its graphs after the other's grid builds, end where each
+    does alone (each replay restores its own grids' descriptors)."""
+    def scenes():
+        return (_box_scene(motion.Oscillation("x", 0.01, 1.0)), _tank(0.0, False))
+
+    times = (0.005, 0.01, 0.015, 0.02)
+    alone = []
+    for scene in scenes():
+        sim = scene.build(device=device, reorder_every=0)
+        sim.frame_graphs = True
+        for t in times:
+            sim.advance_to(t)
+        alone.append(sim.positions())
+    pair = [scene.build(device=device, reorder_every=0) for scene in scenes()]
+    for sim in pair:
+        sim.frame_graphs = True
+    for t in times:
+        for sim in pair:
+            sim.advance_to(t)
+    for sim, reference in zip(pair, alone):
+        np.testing.assert_array_equal(sim.positions(), reference)

@@ -26,6 +26,7 @@ import warp as wp
 
 from ..launches import LaunchReplays
 from ..motion import Keyframes, Motion, Oscillation, Rotation
+from ..neighbours.grid import CapturableGrid
 from ..terms.context import PairContext
 
 #: element kinds on the device
@@ -406,6 +407,9 @@ class MovingWalls:
         self.table = motion_table([info.motion for info in self.solids], device)
         self.poses = wp.zeros(len(self.solids), dtype=RigidPose, device=device)
         self._launches = LaunchReplays(device)
+        # the walls' grid is rebuilt at every update, inside captured CUDA graphs too (warpsph.neighbours.grid)
+        self._grid_builds = CapturableGrid(model.boundary_grid)
+        self._grid_builds.save()  # the model built it
 
     @property
     def particle_count(self) -> int:
@@ -425,7 +429,7 @@ class MovingWalls:
                               [self.poses, self.indices, self.slots, self.rest_positions, self.rest_normals,
                                m.boundary_positions, m.boundary_normals, self.velocities, self.accelerations],
                               taped=False)
-        m.boundary_grid.build(m.boundary_positions, m.support_radius)
+        self._grid_builds.build(m.boundary_positions, m.support_radius)
 
     def add_speeds(self, max_speed: wp.array) -> None:
         """The moving wall particles' speeds (of the last ``update``) into the time step's atomic max ``max_speed``
