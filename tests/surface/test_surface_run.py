@@ -91,3 +91,17 @@ def test_cli_run_surface(tmp_path, capsys):
     assert "--surface: needs an output file" in capsys.readouterr().err
     assert main(["run", str(scene), "--surface-out", str(tmp_path / "s.usdc"), "--device", "cpu"]) == 2
     assert "--surface-out: needs --surface" in capsys.readouterr().err
+
+
+def test_a_run_with_its_surface_ends_where_one_without_does(device, tmp_path):
+    """The surface of each frame is built between the frames' substeps (on CUDA replayed from captured graphs) on a
+    hash grid of its own; the run's particles end where a run without the surface leaves them (Warp replays each
+    captured grid build with the descriptor the host built last, which the solver's grids restore:
+    warpsph.neighbours.grid)."""
+    ends = []
+    for surface in (False, True):
+        sim = small_scene().build(device=device)
+        sim.run(duration=3 / 30, fps=30, out=tmp_path / f"run_{surface}.usdc", progress=False, surface=surface,
+                **({"surface_options": {"smoothing": "none"}} if surface else {}))
+        ends.append(sim.positions())
+    np.testing.assert_array_equal(ends[0], ends[1])
