@@ -3,13 +3,13 @@
 Warp's hash grid folds cell coordinates modulo its dimensions, so the grid is sized to cover the domain at the
 query radius (capped, see ``grid_dimensions``); in 2D it has depth 1.
 
-Grids rebuilt inside captured CUDA graphs are built through ``CapturableGrid``: Warp 1.20.1's ``HashGrid.build`` ends by
-copying the grid's descriptor (its array pointers, cell width and counts) from one host buffer that every build
+Grids rebuilt inside captured CUDA graphs are built through ``CapturableGrid``. Warp 1.20.1's ``HashGrid.build``
+ends by copying the grid's descriptor (its array pointers, cell width and counts) from one host buffer that every build
 shares, so a graph replays that copy with whatever descriptor the host built last: with two grids rebuilt in one
 substep (fluid and moving walls) the walls' grid replayed as the fluid's, and a graph replayed after another
 simulation's build would take that one's. The descriptor does not change between builds of a grid of fixed
-capacity, so their descriptor is snapshot on the device after each build outside a capture and restores it after
-each build inside one (``CapturableGrid``).
+capacity, so ``CapturableGrid`` copies it to a device buffer after each build outside a capture and back after each
+build inside one.
 """
 
 from __future__ import annotations
