@@ -510,7 +510,8 @@ def solver_condition(
 ):
     """Loop condition of Algs. 2-3: iterate while (mean error > eta or iterations < min) and iterations < max. When
     the solve ends on an active step, its iteration count goes into the statistics (a no-op step leaves them).
-    Launched as one thread block: of ``CONDITION_THREADS`` threads on CUDA, of one on the CPU (``DFSPHSolver._solve``)."""
+    Launched as one thread block: of ``CONDITION_THREADS`` threads on CUDA, of one on the CPU
+    (``DFSPHSolver._solve``)."""
     _block, lane = wp.tid()
     # the block adds the parts (a tree in shared memory: the integer sum is exact in any order) and zeroes them; one
     # thread adding them 16 at a time took 0.023 ms per launch at 1e6 on an H100, the block 0.006 ms
