@@ -109,8 +109,9 @@ def fluid_capacity(scene, numerics, fluid_count: int, boundary_count: int) -> tu
 
 def make_flow_setup(scene, numerics, initial_density: float, fluid_count: int,
                     boundary_count: int) -> FlowSetup | None:
-    """The ``FlowSetup`` of ``scene`` (None without emitters, sinks or open sides): ``initial_density`` the solver's density at zero pressure (kg/m^3), ``fluid_count`` the fluid particles at the
-    start, ``boundary_count`` the wall particles (counted against ``max_particles``)."""
+    """The ``FlowSetup`` of ``scene`` (None without emitters, sinks or open sides): ``initial_density`` the solver's
+    density at zero pressure (kg/m^3), ``fluid_count`` the fluid particles at the start, ``boundary_count`` the wall
+    particles (counted against ``max_particles``)."""
     if not (scene.emitters or scene.sinks or scene.open_sides):
         return None
     dim, dx = scene.dim, scene.spacing

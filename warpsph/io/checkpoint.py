@@ -317,6 +317,23 @@ def _load_flow(sim, meta: dict, arrays: dict, path) -> None:
                               f"({type(e).__name__}: {e})") from None
 
 
+#: (field, value) of the numerics fields added since checkpoints were first written: a file without the field ran
+#: with that value
+NUMERICS_BEFORE_THEY_EXISTED = (
+    ("wall_sums", "scatter"),  # the walls were summed by the scatter on every device
+    ("gradient_cache", False),  # DFSPH recomputed its gradients: the same values
+    ("fast_math", False),  # the CUDA passes had IEEE division and square root
+    ("wall_hydrostatic_pressure", False),  # DFSPH's walls had none
+    ("free_surface_pressure", False),  # DFSPH's deficient particles could be compressed to rho0
+    ("max_particles", None),  # no particle limit (before the size guard)
+    ("allow_unstable", True),  # any time-step factor (before the stability bounds)
+    ("clamp_policy", "count"),  # clamps counted only (before the clamp policy)
+    ("surface_tension_model", "csf"),  # no surface tension (the model is the default's)
+    ("cpu_threads", 1),  # every pass on one thread (the same bits as any other count)
+    ("chebyshev_spectral_radius", 0.0),  # DFSPH's density solve the plain Jacobi iteration
+)
+
+
 def load(path, device, rebuild):
     """Rebuilds the Simulation saved at ``path`` on ``device`` (a ``wp.Device``) with ``rebuild(scene, solver,
     numerics, device) -> Simulation`` (``scene``: the saved ``SceneDescription.to_dict``, ``numerics``: the saved
@@ -328,35 +345,9 @@ def load(path, device, rebuild):
     _check_meta(meta, path)
     try:
         numerics = dict(meta["numerics"])
-        # files written before Numerics.wall_sums existed summed the walls by the scatter on every device
-        meta["numerics"].setdefault("wall_sums", "scatter")
-        numerics.setdefault("wall_sums", "scatter")
-        # and before Numerics.gradient_cache existed DFSPH recomputed its gradients: the same values
-        meta["numerics"].setdefault("gradient_cache", False)
-        numerics.setdefault("gradient_cache", False)
-        # and before Numerics.fast_math existed the CUDA passes had IEEE division and square root
-        meta["numerics"].setdefault("fast_math", False)
-        numerics.setdefault("fast_math", False)
-        # and before Numerics.wall_hydrostatic_pressure existed DFSPH's walls had none
-        meta["numerics"].setdefault("wall_hydrostatic_pressure", False)
-        numerics.setdefault("wall_hydrostatic_pressure", False)
-        # and before Numerics.free_surface_pressure existed DFSPH's deficient particles could be compressed to rho0
-        meta["numerics"].setdefault("free_surface_pressure", False)
-        numerics.setdefault("free_surface_pressure", False)
-        # and before the size guard, the stability bounds and the clamp policy existed a run had no particle limit,
-        # took any time-step factor and counted its clamps
-        for name, old in (("max_particles", None), ("allow_unstable", True), ("clamp_policy", "count")):
+        for name, old in NUMERICS_BEFORE_THEY_EXISTED:  # files written before a field existed ran with ``old``
             meta["numerics"].setdefault(name, old)
             numerics.setdefault(name, old)
-        # and before Numerics.surface_tension_model existed a scene had no surface tension (the model is the default's)
-        meta["numerics"].setdefault("surface_tension_model", "csf")
-        numerics.setdefault("surface_tension_model", "csf")
-        # and before Numerics.cpu_threads existed every pass ran on one thread (the same bits as any other count)
-        meta["numerics"].setdefault("cpu_threads", 1)
-        numerics.setdefault("cpu_threads", 1)
-        # and before Numerics.chebyshev_spectral_radius existed DFSPH's density solve was the plain Jacobi iteration
-        meta["numerics"].setdefault("chebyshev_spectral_radius", 0.0)
-        numerics.setdefault("chebyshev_spectral_radius", 0.0)
         solver = numerics.pop("solver")
         sim = rebuild(meta["scene"], solver, numerics, device)
     except SceneTooLarge as e:  # refused before anything was allocated (warpsph.resources)
