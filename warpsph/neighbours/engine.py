@@ -130,23 +130,46 @@ def thread_particle(nb: Neighbours, tid: int) -> int:
 
 
 @functools.cache
-def fluid_neighbours(form: LoopForm, pair):
+def fluid_neighbours(form: LoopForm, pair, paired: bool = False):
     """``loop(nb: Neighbours, positions: array(vec3), i: int, x_i: vec3, acc, ctx) -> acc``: ``acc = pair(acc, ctx, j,
     x_ij, r, slot)`` for every fluid neighbour j != i of particle i (at x_i, m; ``positions`` (N,) m are the points the
-    fluid grid was built on) with r = |x_ij| < h."""
+    fluid grid was built on) with r = |x_ij| < h.
+
+    ``paired``: the list form loads two entries and their positions before it sums the first of them (the same
+    pairs in the same order), so one pair's loads overlap the other's arithmetic. It pays for light pair functions
+    (DFSPH's Jacobi passes: 10-15 % on an H200) and costs the heavy ones registers (WCSPH's passes: 13-15 % slower),
+    docs/performance.md#other-measured-choices."""
     images = PeriodicImages.of(form)
     ef = entry_functions(form)
 
     @wp.func(module="unique")
     def for_each_fluid_neighbour(nb: Neighbours, positions: wp.array(dtype=wp.vec3), i: int, x_i: wp.vec3, acc: Any,
                                  ctx: Any):
-        if wp.static(form.listed):
+        if wp.static(form.listed and paired):
+            count = nb.fluid_counts[i]
+            for m in range(count // 2):
+                n = 2 * m
+                e = nb.entries[n, i]
+                e2 = nb.entries[n + 1, i]
+                j = wp.static(ef.index)(e)
+                j2 = wp.static(ef.index)(e2)
+                x_ij = wp.static(ef.query)(e, x_i) - positions[j]
+                x_ij2 = wp.static(ef.query)(e2, x_i) - positions[j2]
+                acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
+                acc = pair(acc, ctx, j2, x_ij2, wp.length(x_ij2), n + 1)
+            if count % 2 == 1:
+                n = count - 1
+                e = nb.entries[n, i]
+                j = wp.static(ef.index)(e)
+                x_ij = wp.static(ef.query)(e, x_i) - positions[j]
+                acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
+        if wp.static(form.listed and not paired):
             for n in range(nb.fluid_counts[i]):
                 e = nb.entries[n, i]
                 j = wp.static(ef.index)(e)
                 x_ij = wp.static(ef.query)(e, x_i) - positions[j]
                 acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
-        else:
+        if wp.static(not form.listed):
             for s in range(image_count(wp.static(images.count))):  # periodic images x_i + shift (one without)
                 x_q = wp.static(images.query)(x_i, s, 1.0)
                 if wp.static(images.reaches)(x_q, s, nb.h):
@@ -162,16 +185,35 @@ def fluid_neighbours(form: LoopForm, pair):
 
 
 @functools.cache
-def wall_neighbours(form: LoopForm, pair):
+def wall_neighbours(form: LoopForm, pair, paired: bool = False):
     """``loop(nb: Neighbours, i: int, x_i: vec3, acc, ctx) -> acc``: ``acc = pair(acc, ctx, k, x_ik, r, slot)`` for
     every wall particle k within h of fluid particle i (x_ik = x_i - x_k in m, r = |x_ik| < h). Without walls in
-    ``form`` the loop is empty (``acc`` unchanged)."""
+    ``form`` the loop is empty (``acc`` unchanged). ``paired``: two list entries at a time, as ``fluid_neighbours``."""
     images = PeriodicImages.of(form)
     ef = entry_functions(form)
 
     @wp.func(module="unique")
     def for_each_wall_neighbour(nb: Neighbours, i: int, x_i: wp.vec3, acc: Any, ctx: Any):
-        if wp.static(form.walls and form.listed):
+        if wp.static(form.walls and form.listed and paired):
+            last = nb.entries.shape[0] - 1
+            count = nb.wall_counts[i]
+            for m in range(count // 2):
+                n = last - 2 * m
+                e = nb.entries[n, i]
+                e2 = nb.entries[n - 1, i]
+                k = wp.static(ef.index)(e)
+                k2 = wp.static(ef.index)(e2)
+                x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
+                x_ik2 = wp.static(ef.query)(e2, x_i) - nb.wall_positions[k2]
+                acc = pair(acc, ctx, k, x_ik, wp.length(x_ik), n)
+                acc = pair(acc, ctx, k2, x_ik2, wp.length(x_ik2), n - 1)
+            if count % 2 == 1:
+                n = last - (count - 1)
+                e = nb.entries[n, i]
+                k = wp.static(ef.index)(e)
+                x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
+                acc = pair(acc, ctx, k, x_ik, wp.length(x_ik), n)
+        if wp.static(form.walls and form.listed and not paired):
             last = nb.entries.shape[0] - 1
             for n in range(nb.wall_counts[i]):
                 e = nb.entries[last - n, i]

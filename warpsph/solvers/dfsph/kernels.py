@@ -280,8 +280,9 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         relative.v_i = ctx.v_i - ctx.wall_velocities[k]
         return wall_pair(s, relative, k, x_ik, r, slot)
 
-    fluid_sum = fluid_neighbours(form, fluid_pair)
-    wall_sum = wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair)
+    # two list entries at a time: these light Jacobi passes gain from it (docs/performance.md#other-measured-choices)
+    fluid_sum = fluid_neighbours(form, fluid_pair, paired=True)
+    wall_sum = wall_neighbours(form, moving_wall_pair if cfg.moving_walls else wall_pair, paired=True)
 
     @cfg.pass_kernel()
     def source_pass(
@@ -371,8 +372,8 @@ def make_correction_kernel(cfg: SolverConfig):
         grad_ik = gradient(ctx, slot, x_ik, r)
         return dv - (ctx.wall_factor * ctx.rest_density * ctx.wall_volumes[k] * ctx.k_i * ctx.grad_scale) * grad_ik
 
-    fluid_sum = fluid_neighbours(form, fluid_pair)
-    wall_sum = wall_neighbours(form, wall_pair)
+    fluid_sum = fluid_neighbours(form, fluid_pair, paired=True)  # as the source pass
+    wall_sum = wall_neighbours(form, wall_pair, paired=True)
 
     @cfg.pass_kernel()
     def correction_pass(
