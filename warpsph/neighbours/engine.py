@@ -145,31 +145,27 @@ def fluid_neighbours(form: LoopForm, pair, paired: bool = False):
     @wp.func(module="unique")
     def for_each_fluid_neighbour(nb: Neighbours, positions: wp.array(dtype=wp.vec3), i: int, x_i: wp.vec3, acc: Any,
                                  ctx: Any):
-        if wp.static(form.listed and paired):
+        if wp.static(form.listed):
             count = nb.fluid_counts[i]
-            for m in range(count // 2):
-                n = 2 * m
-                e = nb.entries[n, i]
-                e2 = nb.entries[n + 1, i]
-                j = wp.static(ef.index)(e)
-                j2 = wp.static(ef.index)(e2)
-                x_ij = wp.static(ef.query)(e, x_i) - positions[j]
-                x_ij2 = wp.static(ef.query)(e2, x_i) - positions[j2]
-                acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
-                acc = pair(acc, ctx, j2, x_ij2, wp.length(x_ij2), n + 1)
-            if count % 2 == 1:
-                n = count - 1
-                e = nb.entries[n, i]
-                j = wp.static(ef.index)(e)
-                x_ij = wp.static(ef.query)(e, x_i) - positions[j]
-                acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
-        if wp.static(form.listed and not paired):
-            for n in range(nb.fluid_counts[i]):
+            done = int(0)  # entries summed two at a time; the rest (all, unless paired) one at a time below
+            if wp.static(paired):
+                for m in range(count // 2):
+                    n = 2 * m
+                    e = nb.entries[n, i]
+                    e2 = nb.entries[n + 1, i]
+                    j = wp.static(ef.index)(e)
+                    j2 = wp.static(ef.index)(e2)
+                    x_ij = wp.static(ef.query)(e, x_i) - positions[j]
+                    x_ij2 = wp.static(ef.query)(e2, x_i) - positions[j2]
+                    acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
+                    acc = pair(acc, ctx, j2, x_ij2, wp.length(x_ij2), n + 1)
+                done = count - count % 2
+            for n in range(done, count):
                 e = nb.entries[n, i]
                 j = wp.static(ef.index)(e)
                 x_ij = wp.static(ef.query)(e, x_i) - positions[j]
                 acc = pair(acc, ctx, j, x_ij, wp.length(x_ij), n)
-        if wp.static(not form.listed):
+        else:
             for s in range(image_count(wp.static(images.count))):  # periodic images x_i + shift (one without)
                 x_q = wp.static(images.query)(x_i, s, 1.0)
                 if wp.static(images.reaches)(x_q, s, nb.h):
@@ -194,28 +190,23 @@ def wall_neighbours(form: LoopForm, pair, paired: bool = False):
 
     @wp.func(module="unique")
     def for_each_wall_neighbour(nb: Neighbours, i: int, x_i: wp.vec3, acc: Any, ctx: Any):
-        if wp.static(form.walls and form.listed and paired):
+        if wp.static(form.walls and form.listed):
             last = nb.entries.shape[0] - 1
             count = nb.wall_counts[i]
-            for m in range(count // 2):
-                n = last - 2 * m
-                e = nb.entries[n, i]
-                e2 = nb.entries[n - 1, i]
-                k = wp.static(ef.index)(e)
-                k2 = wp.static(ef.index)(e2)
-                x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
-                x_ik2 = wp.static(ef.query)(e2, x_i) - nb.wall_positions[k2]
-                acc = pair(acc, ctx, k, x_ik, wp.length(x_ik), n)
-                acc = pair(acc, ctx, k2, x_ik2, wp.length(x_ik2), n - 1)
-            if count % 2 == 1:
-                n = last - (count - 1)
-                e = nb.entries[n, i]
-                k = wp.static(ef.index)(e)
-                x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
-                acc = pair(acc, ctx, k, x_ik, wp.length(x_ik), n)
-        if wp.static(form.walls and form.listed and not paired):
-            last = nb.entries.shape[0] - 1
-            for n in range(nb.wall_counts[i]):
+            done = int(0)  # as the fluid loop: pairs first where ``paired``, the rest one at a time
+            if wp.static(paired):
+                for m in range(count // 2):
+                    n = last - 2 * m
+                    e = nb.entries[n, i]
+                    e2 = nb.entries[n - 1, i]
+                    k = wp.static(ef.index)(e)
+                    k2 = wp.static(ef.index)(e2)
+                    x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
+                    x_ik2 = wp.static(ef.query)(e2, x_i) - nb.wall_positions[k2]
+                    acc = pair(acc, ctx, k, x_ik, wp.length(x_ik), n)
+                    acc = pair(acc, ctx, k2, x_ik2, wp.length(x_ik2), n - 1)
+                done = count - count % 2
+            for n in range(done, count):
                 e = nb.entries[last - n, i]
                 k = wp.static(ef.index)(e)
                 x_ik = wp.static(ef.query)(e, x_i) - nb.wall_positions[k]
