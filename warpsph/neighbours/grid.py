@@ -54,8 +54,9 @@ def descriptor_snapshot(device) -> wp.array:
     descriptor size."""
     size = wp.zeros(1, dtype=wp.int32, device=device)
     wp.launch(descriptor_size, 1, inputs=[size], device=device)
-    if int(size.numpy()[0]) > DESCRIPTOR_BYTES:
-        raise RuntimeError(f"Warp's hash-grid descriptor has {int(size.numpy()[0])} bytes, more than the "
+    nbytes = int(size.numpy()[0])
+    if nbytes > DESCRIPTOR_BYTES:
+        raise RuntimeError(f"Warp's hash-grid descriptor has {nbytes} bytes, more than the "
                            f"{DESCRIPTOR_BYTES} kept for it (warpsph.neighbours.grid.DESCRIPTOR_BYTES)")
     return wp.zeros(DESCRIPTOR_BYTES, dtype=wp.uint8, device=device)
 
