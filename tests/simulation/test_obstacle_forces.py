@@ -95,6 +95,24 @@ def test_submerged_box_feels_the_weight_of_the_displaced_fluid(solver, tolerance
     assert box[1] + tank[1] == pytest.approx(-m.sum() * 9.81, rel=tolerance)
 
 
+def test_dfsph_walls_carry_the_fluid_weight_with_both_solves_pressure():
+    """DFSPH's wall force counts the impulse of both pressure solves: averaged over 40 substeps, each weighted by its
+    dt, the walls' forces carry the fluid's weight to 0.1 % (the density solve's share alone: 0.19 %)."""
+    scene, _, _ = buoyancy.make_scene(2, buoyancy.SIDE / 10)
+    sim = scene.build(device="cpu", solver="dfsph")
+    buoyancy.hydrostatic_start(sim, buoyancy.DEPTH)
+    sim.advance(0.1)
+    totals, steps = [], []
+    for _ in range(40):
+        start = sim.time
+        sim.substep()
+        steps.append(sim.time - start)
+        totals.append(sum(f.force for f in sim.obstacle_forces()))
+    average = np.asarray(steps) @ np.asarray(totals) / np.sum(steps)
+    weight = sim.state.masses.numpy().astype(np.float64).sum() * 9.81
+    assert abs(average[1] / weight + 1.0) < 1e-3
+
+
 def test_a_moving_tank_reports_its_force():
     """A tank accelerating sideways pushes its fluid: the fluid pushes back on the tank, against the acceleration."""
     scene = ws.Scene(dim=2, spacing=0.01)

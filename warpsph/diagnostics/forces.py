@@ -8,9 +8,13 @@ pairs cancel). Split in two parts:
 
 * pressure: WCSPH's wall pressure term -m_k (max(p_i, 0) + p_k [+ the wall impact term]) / rho_i^2 grad W_ik
   (Akinci et al. 2012 Eq. 10 with the wall pressure of Adami et al. 2012; the seed's form halves it); DFSPH's
-  -w Psi_k p_i / rho_i^2 grad W_ik, the wall term of the pressure solve (Bender & Koschier 2017 with Akinci's
-  walls) at the pressure p_i of the last step's density solve (``State.pressures``; the divergence solve's share
-  is left out);
+  -w Psi_k p_i / rho_i^2 grad W_ik, the wall term of the pressure solves (Bender & Koschier 2017 with Akinci's
+  walls) at p_i = p^rho_i + rho_i^2 K^v_i / dt: the last step's density-solve pressure (``State.pressures``) plus
+  the divergence solve's share, its stiffness total K^v_i (the velocity change it applied, ``divergence_totals``)
+  over the step's dt. Both solves push the fluid off the walls; with both, the walls' forces averaged over time
+  (weighted by each step's dt: a DFSPH force is an impulse per step, noisy from step to step) carry the fluid's
+  weight (2D tank at a/20: 0.9998 M g against 0.9984 without the divergence share; 3D at a/6: 0.9983 against
+  0.9892; docs/moving_boundaries.md#forces-and-torques);
 * viscous: the non-pressure terms' wall hooks (physical and artificial viscosity, ``warpsph.terms``; with surface
   tension or adhesion on, their wall forces too).
 
@@ -179,6 +183,19 @@ def make_force_kernel(cfg):
     return obstacle_force_pass
 
 
+@wp.kernel(enable_backward=False)
+def add_divergence_pressure(
+    pressures: wp.array(dtype=wp.float32),  # Pa, (N,): the density solve's (State.pressures)
+    densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+    divergence_totals: wp.array(dtype=wp.float32),  # K^v_i, m^(dim+2) / (kg s), (N,)
+    dt: wp.array(dtype=wp.float32),  # (1,), s: the last step's
+    out: wp.array(dtype=wp.float32),  # Pa, (N,): p_i + rho_i^2 K^v_i / dt
+):
+    i = wp.tid()
+    rho = densities[i]
+    out[i] = pressures[i] + rho * rho * divergence_totals[i] / dt[0]
+
+
 def _current_centres(model, time: float) -> np.ndarray:
     """(S, 3) m: each solid's centre now (its rest centre moved by its motion at ``time``)."""
     centres = []
@@ -235,6 +252,11 @@ def obstacle_forces(sim, about=None) -> list[ObstacleForce]:
     if m.moving is not None:
         m.moving.update(sim.clock.time)
     cfg = m.config
+    pressures = state.pressures
+    if cfg.solver != "wcsph":  # both solves' pressure, from the densities the step computed them with
+        pressures = wp.empty_like(state.pressures)
+        wp.launch(add_divergence_pressure, dim=state.particle_count, device=m.device,
+                  inputs=[state.pressures, state.densities, solver.divergence_totals, solver._dt_previous, pressures])
     solver.compute_density(state)  # the neighbours (and density) at the current positions
     if cfg.solver == "wcsph":
         # the wall pressures, no-slip velocities and the terms' pre-pass fields at the current state
@@ -259,7 +281,7 @@ def obstacle_forces(sim, about=None) -> list[ObstacleForce]:
     about_array = wp.array(points.astype(np.float32), dtype=wp.vec3, device=m.device)
     wp.launch(make_force_kernel(cfg), dim=state.particle_count, device=m.device,
               inputs=[solver.search.loop_args, state.positions, state.velocities, state.masses, state.densities,
-                      state.pressures, walls, m.boundary_solids, about_array, m.gradient_scale, m.rest_density,
+                      pressures, walls, m.boundary_solids, about_array, m.gradient_scale, m.rest_density,
                       m.speed_of_sound, m.coefficients.device_struct, wall_factor, sums, fields])
     values = sums.numpy().reshape(len(solids), 4, 3)
     return [ObstacleForce(name=solids[s].name, index=solids[s].index, about=points[s].copy(),

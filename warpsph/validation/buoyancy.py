@@ -6,10 +6,18 @@ Set-up (a = 0.1 m, the box's side): water D = 3a deep in a tank 4a wide (2D; 3a 
 around the box (blocks around it, ``blocks_around``) and starts at the hydrostatic pressure of its depth below the
 free surface, p = rho0 g (D - y) (every particle's mass and density from the solver's ``initial_densities``: the
 blocks' own start would put the block under the box at the pressure of its own top). Then T_SETTLE = 2 sqrt(D/g)
-at rest, and the force is averaged over AVERAGE_SUBSTEPS substeps.
+at rest, and the force is read after every substep of the next AVERAGE_TIME and averaged over time, each substep
+weighted by its dt.
 
 Result (the y component F_y of the force, its time average): ``buoyancy_<d>d``, |F_y / (rho0 g V) - 1|, target
 TOLERANCE = 2 %.
+
+Why a time average weighted by dt over a window of physical time: DFSPH's wall force is the impulse its pressure
+solves gave in a step over that step's dt, and it jumps from step to step (the spread of one substep's force is
+10-40 % of rho0 g V at levels 0-1 and up to 50x in the 240-row 2D tank at level 3, where steps shortened by a
+fast particle carry the largest impulses per second); an unweighted mean of 20 substeps missed by 15 % there
+(H100: 0.85 over 20 substeps, 1.80 unweighted and 0.976 weighted over 1000). WCSPH's force moves by under 0.2 % over
+the window.
 
 The force the pairs give the box is the weight of the fluid it displaces at the fluid's mass per lattice cell,
 rho_f = m / dx^dim (the walls carry the fluid's weight, Newton's third law). That is rho0 because the kernel is
@@ -42,7 +50,7 @@ G = 9.81
 RHO0 = 1000.0
 DIVISIONS = {2: (10, 20, 40, 80), 3: (6, 8, 12, 16)}  # a / dx per level
 T_SETTLE = 2.0 * np.sqrt(DEPTH / G)  # s
-AVERAGE_SUBSTEPS = 20
+AVERAGE_TIME = 0.25  # s: the window the force is averaged over
 #: the target (the task's 2 %)
 TOLERANCE = 0.02
 
@@ -103,39 +111,45 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     hydrostatic_start(sim, DEPTH)
     clock = Stopwatch()
     sim.advance_to(T_SETTLE)
-    samples = []
-    for _ in range(AVERAGE_SUBSTEPS):
+    samples, steps = [], []
+    while sim.time < T_SETTLE + AVERAGE_TIME:
+        start = sim.time
         sim.substep()
+        steps.append(sim.time - start)
         box_force, *_, tank_force = sim.obstacle_forces()
         samples.append((box_force.force, box_force.viscous_force, box_force.torque, tank_force.force))
     wall = clock.elapsed
+    weights = np.array(steps) / np.sum(steps)  # each substep's share of the window's time
     force, viscous, torque, tank = (np.array([s[k] for s in samples]) for k in range(4))
     volume = float(np.prod(np.asarray(hi) - np.asarray(lo)))  # m^dim
     masses = sim.state.masses.numpy().astype(np.float64)
     rho_f = float(masses.mean()) / spacing**dim  # kg/m^3, the fluid's mass per lattice cell
-    f_y = float(force[:, 1].mean())
+    f_y = float(weights @ force[:, 1])
     archimedes = RHO0 * G * volume
     weight = float(masses.sum()) * G
-    walls = float((force[:, 1] + tank[:, 1]).mean())  # what the fluid exerts on all walls: -M g at rest
+    walls = float(weights @ (force[:, 1] + tank[:, 1]))  # what the fluid exerts on all walls: -M g at rest
     common = dict(spacing=spacing, particles=sim.fluid_count, wall_time=wall, device=str(sim.model.device))
-    details = {"side_over_dx": DIVISIONS[dim][level], "settle_time_s": T_SETTLE, "average_substeps": AVERAGE_SUBSTEPS,
+    details = {"side_over_dx": DIVISIONS[dim][level], "settle_time_s": T_SETTLE, "average_time_s": AVERAGE_TIME,
+               "average_substeps": len(steps),
                "force_y_N": f_y, "rho0_g_V_N": archimedes, "rho_f_kg_m3": rho_f,
                "force_over_rho0_g_V": f_y / archimedes, "force_over_rho_f_g_V": f_y / (rho_f * G * volume),
-               "force_y_spread": float(np.std(force[:, 1]) / archimedes),
-               "force_x_over_rho0_g_V": float(force[:, 0].mean()) / archimedes,
-               "viscous_y_over_rho0_g_V": float(viscous[:, 1].mean()) / archimedes,
-               "torque_about_centre_N_m": torque.mean(0).tolist(),
-               "tank_force_y_N": float(tank[:, 1].mean()), "fluid_weight_N": weight,
+               "force_y_spread": float(np.std(force[:, 1]) / archimedes),  # one substep's, unweighted
+               "force_y_unweighted_mean_over_rho0_g_V": float(force[:, 1].mean()) / archimedes,
+               "force_x_over_rho0_g_V": float(weights @ force[:, 0]) / archimedes,
+               "viscous_y_over_rho0_g_V": float(weights @ viscous[:, 1]) / archimedes,
+               "torque_about_centre_N_m": (weights @ torque).tolist(),
+               "tank_force_y_N": float(weights @ tank[:, 1]), "fluid_weight_N": weight,
                "walls_minus_weight_over_weight": (walls + weight) / weight,
                "max_speed_m_s": float(np.linalg.norm(sim.velocities(), axis=1).max()),
                "substeps": sim.substeps, "clamped": sim.clamped_count, "unit": "N" if dim == 3 else "N/m"}
 
     def draw(fig):
         ax = fig.subplots(1, 1)
-        ax.plot(force[:, 1] / archimedes, "o-", label="F_y / (rho0 g V)")
+        ax.plot(np.cumsum(steps), force[:, 1] / archimedes, "-", lw=0.7, label="F_y / (rho0 g V), each substep")
+        ax.axhline(f_y / archimedes, color="C1", label="time average")
         ax.axhline(1.0, color="k", ls="--", label="rho0 g V")
         ax.axhline(rho_f / RHO0, color="0.5", ls=":", label="rho_f g V")
-        ax.set_xlabel("substep of the average")
+        ax.set_xlabel("t - T_settle (s)")
         ax.legend()
         ax.set_title(f"buoyancy {dim}D, a/dx = "
                                                                             f"{DIVISIONS[dim][level]}")
