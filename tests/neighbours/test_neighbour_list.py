@@ -22,7 +22,7 @@ import warpsph as ws
 from warpsph.cli import main
 from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
-from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel
+from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
 from warpsph.neighbours.periodic import image_shifts
 
 
@@ -298,11 +298,28 @@ def test_cell_build_writes_the_particle_build_lists(device, case, capacity):
             reference = wp.zeros(sim.fluid_count, dtype=wp.vec3, device=device)
             wp.launch(kernel, dim=threads, device=device,
                       inputs=[grid.id, nl.sorted_positions, nl._boundary_grid, nl.sorted_boundary_positions,
-                              *nl.grid_dims, radius, nl.wall_cells, *out, wp.ones(1, dtype=wp.float32, device=device),
-                              0.0, reference, builds, 0])
+                              *nl.grid_dims, radius, squared_radius_limit(radius), nl.wall_cells, *out,
+                              wp.ones(1, dtype=wp.float32, device=device), 0.0, reference, builds, 0])
             results.append([a.numpy() for a in out] + [builds.numpy(), reference.numpy()])
         for got, expected in zip(results[1], results[0]):
             np.testing.assert_array_equal(got, expected)
         entries, fluid_counts, wall_counts, overflow = results[0][:4]
         assert fluid_counts.sum() > 0 and (wall_counts.sum() > 0 or case != "dam_break_3d")
         assert (overflow[0] > 0) == bool(capacity)
+
+
+@pytest.mark.parametrize("radius", [0.02, 2.0e-3, 1.0 / 3.0, 0.0125 * 2.5, 7.3e-5, 1.1 * 0.004])
+def test_squared_radius_limit_keeps_the_pairs_of_the_square_root_test(radius):
+    """s < squared_radius_limit(r) exactly when sqrt(s) < r in float32, for the squares around r^2 (the lattice puts
+    pairs at exactly r = h)."""
+    r = np.float32(radius)
+    limit = np.float32(squared_radius_limit(radius))
+    s = np.float32(r * r)
+    around = [s]
+    for direction in (0.0, np.inf):
+        t = s
+        for _ in range(8):
+            t = np.nextafter(t, np.float32(direction))
+            around.append(t)
+    for s in around:
+        assert (s < limit) == (np.sqrt(s) < r), (s, limit)

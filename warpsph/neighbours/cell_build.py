@@ -40,11 +40,13 @@ def group_position(xs: _GroupPositions, g: int) -> wp.vec3:
 
 @wp.func
 def scan_cells(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, nz: int,
-               xs: _GroupPositions, ids: _Group, active: _Group, first: int, count: int, h: float, skip_self: int,
+               xs: _GroupPositions, ids: _Group, active: _Group, first: int, count: int, h: float, h_squared: float,
+               skip_self: int,
                entries: wp.array2d(dtype=wp.int32), counts: _GroupCounts, other: _Group, from_back: int, images: int,
                s: int) -> _GroupCounts:
     """For each active particle g < ``count`` of the group (sorted indices first + g, query points ``xs`` in m, ids
-    ``ids``), appends every point of ``grid`` within h (m) to its list exactly as ``scan_grid`` does for one particle
+    ``ids``), appends every point of ``grid`` within h (m; r^2 < ``h_squared``) to its list exactly as ``scan_grid``
+    does for one particle
     (its own query cells, the same order, the entry point_id * images + s, fluid slots counting up or walls from the
     back while stored + other < K, the particle itself left out where ``skip_self``). ``counts`` holds each particle's
     (found, stored) so far; returns them updated."""
@@ -99,7 +101,8 @@ def scan_cells(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: i
                         p = sorted_positions[k]  # loaded once for the whole group
                         for g in range(wp.static(CELL_GROUP)):
                             if use[g] != 0 and (skip_self == 0 or k != first + g):
-                                if wp.length(group_position(xs, g) - p) < h:
+                                d = group_position(xs, g) - p
+                                if wp.dot(d, d) < h_squared:
                                     if stored[g] + other[g] < capacity:
                                         e = wp.hash_grid_point_id(grid, k) * images + s
                                         if from_back != 0:
@@ -132,6 +135,7 @@ def make_cell_build_kernel(cfg):
         ny: int,
         nz: int,  # cells per axis of both grids
         h: float,  # list radius, m
+        h_squared: float,  # m^2, squared_radius_limit(h)
         wall_cells: wp.array(dtype=wp.uint8),  # (nx ny nz,): 1 where a scan can reach a wall (wall_cell_flags)
         entries: wp.array2d(dtype=wp.int32),  # out, (K, N)
         fluid_counts: wp.array(dtype=wp.int32),  # out, (N,)
@@ -180,14 +184,14 @@ def make_cell_build_kernel(cfg):
                 wall_stored = _Group()
                 for g in range(wp.static(CELL_GROUP)):
                     wall_stored[g] = nw[1, g]
-                nf = scan_cells(fluid_grid, sorted_positions, nx, ny, nz, xq, ids, reach, group_start, count, h, 1,
-                                entries, nf, wall_stored, 0, wp.static(images), s)
+                nf = scan_cells(fluid_grid, sorted_positions, nx, ny, nz, xq, ids, reach, group_start, count, h,
+                                h_squared, 1, entries, nf, wall_stored, 0, wp.static(images), s)
                 if wp.static(cfg.has_boundary):
                     fluid_stored = _Group()
                     for g in range(wp.static(CELL_GROUP)):
                         fluid_stored[g] = nf[1, g]
                     nw = scan_cells(boundary_grid, sorted_boundary_positions, nx, ny, nz, xq, ids, near, group_start,
-                                    count, h, 0, entries, nw, fluid_stored, 1, wp.static(images), s)
+                                    count, h, h_squared, 0, entries, nw, fluid_stored, 1, wp.static(images), s)
             for g in range(wp.static(CELL_GROUP)):
                 if g < count:
                     total = nf[0, g] + nw[0, g]

@@ -38,7 +38,7 @@ from typing import Any
 
 import warp as wp
 
-from .neighbour_list import entry_functions
+from .neighbour_list import entry_functions, squared_radius_limit
 from .periodic import PeriodicImages, image_count
 
 
@@ -54,6 +54,8 @@ class Neighbours:
         fluid_counts: wp.array(int32, (N,)): fluid neighbours stored per particle, or empty
         wall_counts: wp.array(int32, (N,)): wall neighbours stored per particle, or empty
         h: float, m: the support radius (the loops keep r < h)
+        h_squared: float, m^2: ``squared_radius_limit(h)``; the grid loops test r^2 < h_squared, the same pairs as
+            r < h (and the same as the list's) without a square root for the candidates beyond h
         first: int, the launch's first thread: thread ``wp.tid()`` works on thread index ``first + wp.tid()`` (0
             but in the ranges of a launch split over CPU threads, ``warpsph.launches.Split``)
     """
@@ -65,6 +67,7 @@ class Neighbours:
     fluid_counts: wp.array(dtype=wp.int32)
     wall_counts: wp.array(dtype=wp.int32)
     h: float
+    h_squared: float
     first: int
 
 
@@ -111,6 +114,7 @@ def make_neighbours(fluid_grid, model, neighbour_list=None) -> Neighbours:
         nb.fluid_counts = wp.zeros(0, dtype=wp.int32, device=device)
         nb.wall_counts = nb.fluid_counts
     nb.h = float(model.support_radius)
+    nb.h_squared = squared_radius_limit(model.support_radius)
     nb.first = 0
     return nb
 
@@ -172,9 +176,9 @@ def fluid_neighbours(form: LoopForm, pair, paired: bool = False):
                     for j in wp.hash_grid_query(nb.fluid_grid, x_q, nb.h):
                         if j != i:
                             x_ij = x_q - positions[j]
-                            r = wp.length(x_ij)
-                            if r < nb.h:
-                                acc = pair(acc, ctx, j, x_ij, r, -1)
+                            r_squared = wp.dot(x_ij, x_ij)
+                            if r_squared < nb.h_squared:
+                                acc = pair(acc, ctx, j, x_ij, wp.sqrt(r_squared), -1)
         return acc
 
     return for_each_fluid_neighbour
@@ -217,9 +221,9 @@ def wall_neighbours(form: LoopForm, pair, paired: bool = False):
                 if wp.static(images.reaches)(x_q, s, nb.h):
                     for k in wp.hash_grid_query(nb.wall_grid, x_q, nb.h):
                         x_ik = x_q - nb.wall_positions[k]
-                        r = wp.length(x_ik)
-                        if r < nb.h:
-                            acc = pair(acc, ctx, k, x_ik, r, -1)
+                        r_squared = wp.dot(x_ik, x_ik)
+                        if r_squared < nb.h_squared:
+                            acc = pair(acc, ctx, k, x_ik, wp.sqrt(r_squared), -1)
         return acc
 
     return for_each_wall_neighbour

@@ -59,11 +59,26 @@ def default_capacity(support_ratio: float, dim: int) -> int:
     return int(4 * math.ceil(CAPACITY_FACTOR * ball / 4.0))
 
 
+def squared_radius_limit(radius: float) -> float:
+    """The float32 t (m^2) with sqrt(s) < r exactly when s < t, for every float32 s >= 0 and r = float32(radius) (m),
+    with IEEE square roots (as the CPU's): the neighbour scans test r^2 < t instead of sqrt(r^2) < h, which keeps the
+    same pairs and skips a square root per candidate (on an H100 at 1e6 the list build 0.61 against 0.63 ms). sqrt is
+    monotonic, so t is the least float32 whose square root reaches r."""
+    r = np.float32(radius)
+    t = np.float32(r * r)
+    while t > 0 and np.sqrt(np.nextafter(t, np.float32(0))) >= r:
+        t = np.nextafter(t, np.float32(0))
+    while np.sqrt(t) < r:
+        t = np.nextafter(t, np.float32(np.inf))
+    return float(t)
+
+
 @wp.func
 def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, nz: int, x_q: wp.vec3,
-              h: float, skip: int, entries: wp.array2d(dtype=wp.int32), i: int, counts: wp.vec2i, other: int,
-              from_back: int, images: int, s: int) -> wp.vec2i:
-    """Appends to particle i's list every point of ``grid`` within h of ``x_q`` (sorted index ``skip`` excluded): the
+              h: float, h_squared: float, skip: int, entries: wp.array2d(dtype=wp.int32), i: int, counts: wp.vec2i,
+              other: int, from_back: int, images: int, s: int) -> wp.vec2i:
+    """Appends to particle i's list every point of ``grid`` within h of ``x_q`` (r^2 < ``h_squared``, the
+    ``squared_radius_limit`` of h: the same test as r < h, without a square root; sorted index ``skip`` excluded): the
     entry is point_id * images + s, in slot ``stored`` (counting up) or K-1-stored (``from_back``) while stored +
     other < K, ``other`` the entries the other kind has stored. ``counts`` = (found, stored) so far; returns them
     updated. Stored entries are always a dense run from their end of the list, the two kinds never overlap, and
@@ -100,7 +115,8 @@ def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: in
                     hi = grid_cell_end(grid, cell)
                 for k in range(lo, hi):
                     if k != skip:
-                        if wp.length(x_q - sorted_positions[k]) < h:
+                        d = x_q - sorted_positions[k]
+                        if wp.dot(d, d) < h_squared:
                             if n + other < capacity:
                                 e = wp.hash_grid_point_id(grid, k) * images + s
                                 if from_back != 0:
@@ -236,6 +252,7 @@ def make_build_kernel(cfg):
         ny: int,
         nz: int,  # cells per axis of both grids
         h: float,  # list radius, m: the support radius (plus the skin for a Verlet list)
+        h_squared: float,  # m^2, squared_radius_limit(h)
         wall_cells: wp.array(dtype=wp.uint8),  # (nx ny nz,): 1 where a scan can reach a wall (wall_cell_flags)
         entries: wp.array2d(dtype=wp.int32),  # out, (K, N)
         fluid_counts: wp.array(dtype=wp.int32),  # out, (N,)
@@ -262,12 +279,12 @@ def make_build_kernel(cfg):
         for s in range(image_count(wp.static(images))):
             x_q = wp.static(pim.query)(x_i, s, 1.0)
             if wp.static(pim.reaches)(x_q, s, h):
-                nf = scan_grid(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, tid, entries, i, nf, nw[1], 0,
-                               wp.static(images), s)
+                nf = scan_grid(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, h_squared, tid, entries, i, nf,
+                               nw[1], 0, wp.static(images), s)
                 if wp.static(cfg.has_boundary):
                     if near_walls(boundary_grid, wall_cells, x_q, nx, ny, nz):  # most of the fluid is not
-                        nw = scan_grid(boundary_grid, sorted_boundary_positions, nx, ny, nz, x_q, h, -1, entries,
-                                       i, nw, nf[1], 1, wp.static(images), s)
+                        nw = scan_grid(boundary_grid, sorted_boundary_positions, nx, ny, nz, x_q, h, h_squared, -1,
+                                       entries, i, nw, nf[1], 1, wp.static(images), s)
         store_counts(i, nf[0] + nw[0], nf[1], nw[1], capacity, overflow, fluid_counts, wall_counts)
 
     return build_neighbour_list
@@ -401,6 +418,8 @@ class NeighbourList:
         self.capacity = int(capacity)
         self.support_radius = float(model.support_radius)
         self.skin = float(skin)
+        # m^2: the scans' r^2 limits for the list radius, h (+ skin)
+        self._squared_radius = squared_radius_limit(self.support_radius + self.skin)
         self.grid_dims = tuple(int(d) for d in model.grid_dims)
         self.entries, self.fluid_counts, self.wall_counts = _list_arrays(self.capacity, particle_count, device)
         self.overflow = wp.zeros(1, dtype=wp.int32, device=device)
@@ -486,9 +505,10 @@ class NeighbourList:
         grids = [fluid_grid, self.sorted_positions, self._boundary_grid, self.sorted_boundary_positions,
                  *self.grid_dims]
         if self.skin <= 0.0:
-            launch(self._kernel, threads, [*grids, self.support_radius, self.wall_cells, self.entries,
-                                           self.fluid_counts, self.wall_counts, self.overflow, self._always, 0.0,
-                                           self._no_reference, self.builds, 0], taped=False, split=BUILD_SPLIT)
+            launch(self._kernel, threads, [*grids, self.support_radius, self._squared_radius, self.wall_cells,
+                                           self.entries, self.fluid_counts, self.wall_counts, self.overflow,
+                                           self._always, 0.0, self._no_reference, self.builds, 0],
+                   taped=False, split=BUILD_SPLIT)
             return
         self.rebuild.zero_()
         launch(flag_displaced, n, [positions, self.reference_positions, (0.5 * self.skin) ** 2, self.rebuild],
@@ -497,10 +517,10 @@ class NeighbourList:
         # return at the gate) unless a graph is being captured, which must hold the launch for the replays to come
         if not (self._host_flag is not None and not self._host_device.is_capturing
                 and self._host_flag[0] <= 0.0):
-            launch(self._kernel, threads, [*grids, self.support_radius + self.skin, self.wall_cells,
-                                           self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts,
-                                           self.overflow, self.rebuild, 0.0, self.reference_positions, self.builds,
-                                           0], taped=False, split=BUILD_SPLIT)
+            launch(self._kernel, threads, [*grids, self.support_radius + self.skin, self._squared_radius,
+                                           self.wall_cells, self.skin_entries, self.skin_fluid_counts,
+                                           self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
+                                           self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
         launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self.support_radius,
                                  self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
                                  self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,

@@ -153,7 +153,8 @@ def wrap_coordinate(x: float, lower: float, upper: float, periodic: float) -> fl
 def wrap_into_box(x: wp.vec3, lower: wp.vec3, upper: wp.vec3, mask: wp.vec3) -> wp.vec3:
     """``x`` (m) wrapped onto [lower, upper) on the periodic axes (``mask`` 1). Built without per-component
     re-assignment, which wp.Tape's adjoint counts twice."""
-    return wp.vec3(wrap_coordinate(x[0], lower[0], upper[0], mask[0]), wrap_coordinate(x[1], lower[1], upper[1], mask[1]),
+    return wp.vec3(wrap_coordinate(x[0], lower[0], upper[0], mask[0]),
+                   wrap_coordinate(x[1], lower[1], upper[1], mask[1]),
                    wrap_coordinate(x[2], lower[2], upper[2], mask[2]))
 
 
