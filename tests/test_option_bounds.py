@@ -35,6 +35,18 @@ def test_a_factor_above_its_bound_is_an_error_naming_it_and_the_range(solver, na
         ws.Numerics(solver=solver, **{name: 1.01 * bound}).validated(2)
 
 
+def test_dfsph_above_the_measured_support_ratio_warns():
+    """DFSPH keeps a resting tank at rest at h = 2 dx, not at 3 dx (docs/physics.md#known-limits-of-dfsphs-pressure):
+    a larger support warns, naming it; the default and WCSPH's larger supports do not."""
+    assert options.DFSPH_REST_SUPPORT_RATIO == 2.0
+    with pytest.warns(RuntimeWarning, match=r"support_ratio = 3 with solver='dfsph'"):
+        ws.Numerics(solver="dfsph", support_ratio=3.0).validated(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ws.Numerics(solver="dfsph").validated(3)
+        ws.Numerics(solver="wcsph", support_ratio=3.0).validated(2)
+
+
 def test_allow_unstable_warns_at_the_callers_line():
     with pytest.warns(RuntimeWarning, match="cfl = 3 is above 1") as record:
         sim = tank().build(device="cpu", cfl=3.0, allow_unstable=True)

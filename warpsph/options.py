@@ -40,6 +40,8 @@ SURFACE_TENSION_MODELS = ("csf", "akinci2013")
 
 #: default support radius over particle spacing, h/dx, per dimension (docs/physics.md#smoothing-kernels)
 DEFAULT_SUPPORT_RATIO = {2: 2.0, 3: 2.0}
+#: the largest h/dx at which DFSPH was measured to keep a resting tank at rest; above it building warns
+DFSPH_REST_SUPPORT_RATIO = 2.0
 #: default delta of the delta-SPH density diffusion with continuity density (docs/physics.md#density-diffusion)
 DEFAULT_DENSITY_DIFFUSION = 0.1
 #: c0 over the largest expected speed when c0 is not given (docs/physics.md#speed-of-sound)
@@ -192,7 +194,7 @@ class DFSPHOptions:
     cfl: float = 0.4
     #: factor of the force criterion dt <= force_factor sqrt(dx / |a|max) (docs/physics.md#dfsph)
     force_factor: float = 0.08
-    #: the constant-density solve stops at mean_i max(rho*_i - rho0, 0) <= this x rho0 (fraction) (docs/physics.md#dfsph)
+    #: the constant-density solve stops at mean_i max(rho*_i - rho0, 0) <= this x rho0 (docs/physics.md#dfsph)
     density_tolerance: float = 5.0e-4
     #: the divergence-free solve stops at mean_i max(D rho_i/Dt, 0) <= this x rho0 / dt (fraction)
     divergence_tolerance: float = 1.0e-3
@@ -398,6 +400,12 @@ class Numerics:
         walls = _resolve_walls(self.walls, self.solver, common.alpha)
         neighbours = _resolve_neighbours(self.neighbours)
         _check_stability(self.solver, common, dfsph_options if dfsph else wcsph)
+        if dfsph and common.support_ratio > DFSPH_REST_SUPPORT_RATIO:
+            warnings.warn(f"support_ratio = {common.support_ratio:g} with solver='dfsph': above "
+                          f"{DFSPH_REST_SUPPORT_RATIO:g}, DFSPH does not keep a fluid at rest (a resting 2D tank at "
+                          f"h = 3 dx moves at 40x the speeds of h = 2 dx, more in deep water; "
+                          f"docs/physics.md#known-limits-of-dfsphs-pressure)", RuntimeWarning,
+                          stacklevel=user_stacklevel())
         if not dfsph:
             check_choice("density", wcsph.density, DENSITY_METHODS)
         if device is not None:
