@@ -313,7 +313,7 @@ def make_filter_kernel(cfg):
         fluid_grid: wp.uint64,
         positions: wp.array(dtype=wp.vec3),  # m, (N,)
         boundary_positions: wp.array(dtype=wp.vec3),  # m, (Nb,)
-        h: float,  # support radius, m
+        h_squared: float,  # m^2, squared_radius_limit of the support radius (r^2 < h_squared: r < h)
         skin_entries: wp.array2d(dtype=wp.int32),  # (Ks, N): pairs within h + skin at the reference positions
         skin_fluid_counts: wp.array(dtype=wp.int32),  # (N,)
         skin_wall_counts: wp.array(dtype=wp.int32),  # (N,)
@@ -330,7 +330,8 @@ def make_filter_kernel(cfg):
         nf = int(0)
         for n in range(skin_fluid_counts[i]):
             e = skin_entries[n, i]
-            if wp.length(wp.static(ef.query)(e, x_i) - positions[wp.static(ef.index)(e)]) < h:
+            d = wp.static(ef.query)(e, x_i) - positions[wp.static(ef.index)(e)]
+            if wp.dot(d, d) < h_squared:
                 if nf < capacity:
                     entries[nf, i] = e
                 nf += 1
@@ -339,7 +340,8 @@ def make_filter_kernel(cfg):
             last = skin_entries.shape[0] - 1
             for n in range(skin_wall_counts[i]):
                 e = skin_entries[last - n, i]
-                if wp.length(wp.static(ef.query)(e, x_i) - boundary_positions[wp.static(ef.index)(e)]) < h:
+                d = wp.static(ef.query)(e, x_i) - boundary_positions[wp.static(ef.index)(e)]
+                if wp.dot(d, d) < h_squared:
                     if nf + nw < capacity:
                         entries[capacity - 1 - nw, i] = e
                     nw += 1
@@ -418,8 +420,9 @@ class NeighbourList:
         self.capacity = int(capacity)
         self.support_radius = float(model.support_radius)
         self.skin = float(skin)
-        # m^2: the scans' r^2 limits for the list radius, h (+ skin)
+        # m^2: the scans' r^2 limits for the list radius, h (+ skin), and for the filter's, h
         self._squared_radius = squared_radius_limit(self.support_radius + self.skin)
+        self._squared_support_radius = squared_radius_limit(self.support_radius)
         self.grid_dims = tuple(int(d) for d in model.grid_dims)
         self.entries, self.fluid_counts, self.wall_counts = _list_arrays(self.capacity, particle_count, device)
         self.overflow = wp.zeros(1, dtype=wp.int32, device=device)
@@ -521,7 +524,7 @@ class NeighbourList:
                                            self.wall_cells, self.skin_entries, self.skin_fluid_counts,
                                            self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
                                            self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
-        launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self.support_radius,
+        launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self._squared_support_radius,
                                  self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
                                  self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,
                split=FILTER_SPLIT)
