@@ -106,3 +106,14 @@ def test_buoyancy_level0_2d():
     assert d["force_over_rho_f_g_V"] == pytest.approx(1.0, abs=0.005)  # the displaced fluid's weight
     assert abs(d["walls_minus_weight_over_weight"]) < 1e-3  # the walls carry the fluid's weight
     assert abs(d["force_x_over_rho0_g_V"]) < 1e-3 and d["force_y_spread"] < 0.01
+
+
+def test_batch_standard_error_of_the_time_average():
+    """Batch means: independent noise of spread s over n substeps gives about s / sqrt(n); a constant gives 0; a
+    window with fewer substeps than batches gives NaN."""
+    rng = np.random.default_rng(3)
+    steps = rng.uniform(0.5e-3, 1.5e-3, 4000)
+    noise = rng.normal(1.0, 0.2, 4000)
+    assert buoyancy.batch_standard_error(noise, steps) == pytest.approx(0.2 / np.sqrt(4000), rel=0.5)
+    assert buoyancy.batch_standard_error(np.full(100, 3.0), np.full(100, 1e-3)) == pytest.approx(0.0, abs=1e-12)
+    assert np.isnan(buoyancy.batch_standard_error(np.ones(5), np.ones(5)))

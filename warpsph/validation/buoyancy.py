@@ -29,8 +29,9 @@ F_y / (rho0 g V) = 1.0037 (2D, a/10) and 1.0024 (3D, a/6); F_y / (rho_f g V) = 1
 (docs/moving_boundaries.md#validation).
 
 Details: the x force and the torque about the box's centre (zero by symmetry), the viscous part, the tank's force
-and the sum of all walls' forces against the fluid's weight M g (Newton's third law), the force's spread over the
-averaging window, rho_f and F_y / (rho_f g V).
+and the sum of all walls' forces against the fluid's weight M g (Newton's third law), one substep's spread of the
+force over the window and the standard error of its time average (``batch_standard_error``), rho_f and
+F_y / (rho_f g V).
 
 Levels: a / dx = 10, 20, 40, 80 (2D); 6, 8, 12, 16 (3D).
 """
@@ -51,6 +52,7 @@ RHO0 = 1000.0
 DIVISIONS = {2: (10, 20, 40, 80), 3: (6, 8, 12, 16)}  # a / dx per level
 T_SETTLE = 2.0 * np.sqrt(DEPTH / G)  # s
 AVERAGE_TIME = 0.25  # s: the window the force is averaged over
+BATCHES = 10  # runs of the window whose means give the time average's standard error (details)
 #: the target (the task's 2 %)
 TOLERANCE = 0.02
 
@@ -68,6 +70,20 @@ def blocks_around(lower, upper, hole_lower, hole_upper) -> list[tuple[tuple, tup
             blocks.append((tuple(lo[:a] + [hole_upper[a]] + lo[a + 1:]), tuple(hi)))
         lo[a], hi[a] = max(lo[a], hole_lower[a]), min(hi[a], hole_upper[a])
     return blocks
+
+
+def batch_standard_error(values: np.ndarray, steps: np.ndarray, batches: int = BATCHES) -> float:
+    """The standard error of the dt-weighted time average of ``values`` (one per substep, ``steps`` their dt in s),
+    by batch means: the window cut into ``batches`` runs of consecutive substeps of about equal time, each run's
+    weighted mean a sample (so the substeps' correlation within a run does not count as independence). NaN with
+    fewer substeps than batches."""
+    if len(values) < batches:
+        return float("nan")
+    ends = np.cumsum(steps) / np.sum(steps)
+    labels = np.minimum((ends * batches - 1e-12).astype(int), batches - 1)
+    means = np.array([np.average(values[labels == b], weights=steps[labels == b]) for b in range(batches)
+                      if np.any(labels == b)])
+    return float(np.std(means, ddof=1) / np.sqrt(len(means)))
 
 
 def hydrostatic_start(sim, surface: float) -> None:
@@ -134,6 +150,7 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
                "force_y_N": f_y, "rho0_g_V_N": archimedes, "rho_f_kg_m3": rho_f,
                "force_over_rho0_g_V": f_y / archimedes, "force_over_rho_f_g_V": f_y / (rho_f * G * volume),
                "force_y_spread": float(np.std(force[:, 1]) / archimedes),  # one substep's, unweighted
+               "force_y_standard_error": batch_standard_error(force[:, 1], np.asarray(steps)) / archimedes,
                "force_y_unweighted_mean_over_rho0_g_V": float(force[:, 1].mean()) / archimedes,
                "force_x_over_rho0_g_V": float(weights @ force[:, 0]) / archimedes,
                "viscous_y_over_rho0_g_V": float(weights @ viscous[:, 1]) / archimedes,
