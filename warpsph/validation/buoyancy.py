@@ -16,8 +16,8 @@ Why a time average weighted by dt over a window of physical time: DFSPH's wall f
 solves gave in a step over that step's dt, and it jumps from step to step (the spread of one substep's force is
 10-40 % of rho0 g V at levels 0-1 and up to 50x in the 240-row 2D tank at level 3, where steps shortened by a
 fast particle carry the largest impulses per second); an unweighted mean of 20 substeps missed by 15 % there
-(H100: 0.85 over 20 substeps, 1.80 unweighted and 0.976 weighted over 1000). WCSPH's force moves by under 0.2 % over
-the window.
+(H100, the density solve's share of the force: 0.85 over 20 substeps; over 1000, 1.80 unweighted and 0.976 weighted).
+WCSPH's force moves by under 0.2 % over the window.
 
 The force the pairs give the box is the weight of the fluid it displaces at the fluid's mass per lattice cell,
 rho_f = m / dx^dim (the walls carry the fluid's weight, Newton's third law). That is rho0 because the kernel is
