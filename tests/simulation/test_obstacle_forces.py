@@ -95,11 +95,11 @@ def test_submerged_box_feels_the_weight_of_the_displaced_fluid(solver, tolerance
     assert box[1] + tank[1] == pytest.approx(-m.sum() * 9.81, rel=tolerance)
 
 
-def test_dfsph_walls_carry_the_fluid_weight_with_both_solves_pressure():
+def test_dfsph_walls_carry_the_fluid_weight_with_both_solves_pressure(device):
     """DFSPH's wall force counts the impulse of both pressure solves: averaged over 40 substeps, each weighted by its
     dt, the walls' forces carry the fluid's weight to 0.1 % (the density solve's share alone: 0.19 %)."""
     scene, _, _ = buoyancy.make_scene(2, buoyancy.SIDE / 10)
-    sim = scene.build(device="cpu", solver="dfsph")
+    sim = scene.build(device=device, solver="dfsph")
     buoyancy.hydrostatic_start(sim, buoyancy.DEPTH)
     sim.advance(0.1)
     totals, steps = [], []

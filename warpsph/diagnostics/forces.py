@@ -35,6 +35,7 @@ from .. import terms as _terms
 from ..boundary.walls import Walls
 from ..control import CoefficientArrays
 from ..neighbours.engine import LoopForm, Neighbours, thread_particle, wall_neighbours
+from ..solvers.dfsph.kernels import solve_pressure
 from ..terms.base import TermContext, TermFields
 from ..terms.context import context_filler, with_fields
 
@@ -192,8 +193,7 @@ def add_divergence_pressure(
     out: wp.array(dtype=wp.float32),  # Pa, (N,): p_i + rho_i^2 K^v_i / dt
 ):
     i = wp.tid()
-    rho = densities[i]
-    out[i] = pressures[i] + rho * rho * divergence_totals[i] / dt[0]
+    out[i] = pressures[i] + solve_pressure(densities[i], divergence_totals[i], dt[0])
 
 
 def _current_centres(model, time: float) -> np.ndarray:

@@ -41,15 +41,13 @@ def group_position(xs: _GroupPositions, g: int) -> wp.vec3:
 @wp.func
 def scan_cells(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, nz: int,
                xs: _GroupPositions, ids: _Group, active: _Group, first: int, count: int, h: float, h_squared: float,
-               skip_self: int,
-               entries: wp.array2d(dtype=wp.int32), counts: _GroupCounts, other: _Group, from_back: int, images: int,
-               s: int) -> _GroupCounts:
+               skip_self: int, entries: wp.array2d(dtype=wp.int32), counts: _GroupCounts, other: _Group,
+               from_back: int, images: int, s: int) -> _GroupCounts:
     """For each active particle g < ``count`` of the group (sorted indices first + g, query points ``xs`` in m, ids
     ``ids``), appends every point of ``grid`` within h (m; r^2 < ``h_squared``) to its list exactly as ``scan_grid``
-    does for one particle
-    (its own query cells, the same order, the entry point_id * images + s, fluid slots counting up or walls from the
-    back while stored + other < K, the particle itself left out where ``skip_self``). ``counts`` holds each particle's
-    (found, stored) so far; returns them updated."""
+    does for one particle (its own query cells, the same order, the entry point_id * images + s, fluid slots counting
+    up or walls from the back while stored + other < K, the particle itself left out where ``skip_self``).
+    ``counts`` holds each particle's (found, stored) so far; returns them updated."""
     capacity = entries.shape[0]
     x0 = _Group()
     x1 = _Group()

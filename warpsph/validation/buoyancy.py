@@ -135,7 +135,8 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
         box_force, *_, tank_force = sim.obstacle_forces()
         samples.append((box_force.force, box_force.viscous_force, box_force.torque, tank_force.force))
     wall = clock.elapsed
-    weights = np.array(steps) / np.sum(steps)  # each substep's share of the window's time
+    steps = np.array(steps)  # s, each substep's dt
+    weights = steps / steps.sum()  # each substep's share of the window's time
     force, viscous, torque, tank = (np.array([s[k] for s in samples]) for k in range(4))
     volume = float(np.prod(np.asarray(hi) - np.asarray(lo)))  # m^dim
     masses = sim.state.masses.numpy().astype(np.float64)
@@ -150,7 +151,7 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
                "force_y_N": f_y, "rho0_g_V_N": archimedes, "rho_f_kg_m3": rho_f,
                "force_over_rho0_g_V": f_y / archimedes, "force_over_rho_f_g_V": f_y / (rho_f * G * volume),
                "force_y_spread": float(np.std(force[:, 1]) / archimedes),  # one substep's, unweighted
-               "force_y_standard_error": batch_standard_error(force[:, 1], np.asarray(steps)) / archimedes,
+               "force_y_standard_error": batch_standard_error(force[:, 1], steps) / archimedes,
                "force_y_unweighted_mean_over_rho0_g_V": float(force[:, 1].mean()) / archimedes,
                "force_x_over_rho0_g_V": float(weights @ force[:, 0]) / archimedes,
                "viscous_y_over_rho0_g_V": float(weights @ viscous[:, 1]) / archimedes,

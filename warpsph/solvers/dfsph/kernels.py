@@ -646,6 +646,13 @@ def predict_velocity(
     velocities[i] = velocities[i] + dt[0] * accelerations[i]
 
 
+@wp.func
+def solve_pressure(rho: float, total: float, dt: float) -> float:
+    """p = rho^2 K / dt (Pa): the pressure whose wall and pair impulses over a step of ``dt`` (s) are those of a
+    solve's stiffness total K (m^(dim+2) / (kg s), the velocity-level k_i summed), at density ``rho`` (kg/m^3)."""
+    return rho * rho * total / dt
+
+
 @functools.cache
 def make_drift_kernel(cfg: SolverConfig):
     """x_{n+1} = x_n + dt v* (compensated, wrapped into the box on periodic axes), the counted safety clamp (the
@@ -689,7 +696,7 @@ def make_drift_kernel(cfg: SolverConfig):
         densities_out[i] = densities[i]
         if step > 0.0:
             rho = densities[i]
-            pressures_out[i] = rho * rho * totals[i] / step
+            pressures_out[i] = solve_pressure(rho, totals[i], step)
             if i == 0:
                 dt_previous[0] = step
         else:
