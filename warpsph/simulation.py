@@ -29,7 +29,7 @@ from .io import usd as _usd
 from .io import vtk as _vtk
 from .model import Model
 from .neighbours.cell_order import reorder_floats, reorder_state
-from .options import CLAMP_ALLOWANCE, clamp_allowance
+from .options import CLAMP_ALLOWANCE, clamp_allowance, speed_allowance
 from .solvers import solver_class
 from .state import State
 from .surface import SurfaceReconstructor
@@ -129,6 +129,9 @@ class Simulation(ClockReadings):
         self.clock = Clock(model.device)
         self._guard_flags = wp.zeros(1, dtype=wp.int32, device=model.device)
         self._guard_speed = wp.zeros(1, dtype=wp.float32, device=model.device)
+        self._guard_fast = wp.zeros(1, dtype=wp.int32, device=model.device)  # particles above the speed limit
+        # m/s: the largest speed the guard read since a run's frame began (a run's "frame_peak_speeds")
+        self._guard_peak = wp.zeros(1, dtype=wp.float32, device=model.device)
         self.frame = 0
         #: substeps between two reorderings of the particle arrays into cell order (0: never); see Numerics
         self.reorder_every = int(model.numerics.reorder_every)
@@ -137,9 +140,10 @@ class Simulation(ClockReadings):
         domain_error = _guard.check_domain(state, model.domain_lower, model.domain_upper, model.dim, "at build")
         if domain_error:
             raise ValueError(f"state: {domain_error}")
-        #: speed in m/s above which the divergence guard stops the run (at t = 0; it rises by speed_growth t):
+        #: speed in m/s above which the divergence guard counts a particle (at t = 0; it rises by speed_growth t):
         #: SPEED_LIMIT_FACTOR (4) times the largest speed the set-up can give a particle, max(c0 / 10, sqrt(v0^2 +
-        #: 2 |g| (top - floor)), the moving solids' speed) (warpsph.diagnostics.guard)
+        #: 2 |g| (top - floor)), the moving solids' speed); more than options.SPEED_ALLOWANCE of the fluid above it,
+        #: or one particle above SPEED_CEILING_FACTOR times it, stops the run (warpsph.diagnostics.guard)
         self.speed_limit, self.speed_growth, _ = _guard.speed_limit(model, state, scene)
         #: time step in s below which the run counts as diverged (a collapsing CFL step means exploding forces):
         #: 1e-4 of the CFL step at the speed c0 (length l = h/2 for WCSPH, the particle diameter dx for DFSPH)
@@ -454,7 +458,8 @@ class Simulation(ClockReadings):
         neighbours = getattr(self.solver, "neighbours", None)  # the per-step neighbour list (Numerics.neighbour_list)
         box = _guard.launch_particle_checks(m, self.state.positions, self.state.velocities, self.fluid_count,
                                             self.speed_limit, self.speed_growth, self.clock.time, neighbours,
-                                            self._guard_flags, self._guard_speed)
+                                            self._guard_flags, self._guard_speed, self._guard_fast,
+                                            speed_allowance(self.fluid_count), self._guard_peak)
         if m.numerics.clamp_policy == "diverge":
             wp.launch(_guard.check_clamps, dim=1, device=m.device,
                       inputs=[self.solver.clamp_count, clamp_allowance(self.fluid_count), self._guard_flags])
@@ -477,7 +482,8 @@ class Simulation(ClockReadings):
             quantity = failed[0]
             t = self.time
             limit = self.speed_limit + self.speed_growth * t
-            details, which = _guard.describe_failures(self.state, flags, limit, *(box or (None, None)), m.dim)
+            details, which = _guard.describe_failures(self.state, flags, limit, *(box or (None, None)), m.dim,
+                                                      speed_allowance(self.fluid_count))
             hint = f" Particles: {which}." if which else ""
             if flags & _guard.CLAMPED:
                 clamped = self.clamped_count
@@ -577,6 +583,9 @@ class Simulation(ClockReadings):
             output, surface_output (where the surface went, or None), clamped, device, frame_graphs (whether the
             frames ran as captured graphs);
             frame_substeps: list of int, the substeps of frames 1..n (entry k - 1 for frame k);
+            frame_peak_speeds: list of float, m/s, the largest particle speed the divergence guard read in each of
+            frames 1..n (at its checks, after every batch of substeps), peak_speed (m/s, their largest) and
+            speed_limit (m/s, the guard's limit at t = 0);
             DFSPH only: density_iterations, divergence_iterations (totals of the run), *_iterations_per_substep, and
             frame_density_iterations, frame_divergence_iterations: lists of int, the iterations of frames 1..n
             (divide by frame_substeps for the per-substep mean of a frame).
@@ -622,7 +631,7 @@ class Simulation(ClockReadings):
         wall0 = _time.perf_counter()
         steps0 = self.substeps
         iterations0 = self.solver_iterations()
-        frame_substeps, frame_iterations = [], {"density": [], "divergence": []}
+        frame_substeps, frame_peak_speeds, frame_iterations = [], [], {"density": [], "divergence": []}
         bar = _Progress(n_frames) if progress else None
         self._surface_reconstructor = reconstructor  # read by _write_frame during this run
         try:
@@ -630,8 +639,10 @@ class Simulation(ClockReadings):
                 self.frame = frame
                 if frame > 0:
                     steps_before, before = self.substeps, self.solver_iterations()
+                    self._guard_peak.zero_()
                     self.advance_to(start_time + frame / fps)  # checks for divergence after every batch
                     frame_substeps.append(self.substeps - steps_before)
+                    frame_peak_speeds.append(float(self._guard_peak.numpy()[0]))
                     if before:
                         after = self.solver_iterations()
                         for name, values in frame_iterations.items():
@@ -656,7 +667,8 @@ class Simulation(ClockReadings):
                    "output": str(out) if out is not None else None, "clamped": self.clamped_count,
                    "obstacle_penetrations": self.obstacle_penetrations,
                    "device": str(self.model.device), "frame_substeps": frame_substeps,
-                   "frame_graphs": bool(self.frame_graphs),
+                   "frame_graphs": bool(self.frame_graphs), "frame_peak_speeds": frame_peak_speeds,
+                   "peak_speed": max(frame_peak_speeds, default=0.0), "speed_limit": self.speed_limit,
                    "surface_output": None if reconstructor is None else str(surface_path or path)}
         if self._flow is not None:  # totals since the build
             summary.update(emitted_particles=self._flow.emitted_particles,

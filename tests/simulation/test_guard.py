@@ -65,6 +65,31 @@ def test_a_speed_above_the_limit_is_named_and_one_below_it_passes():
     assert f"limit {limit:.3g} m/s" in str(error)
 
 
+def test_a_few_fast_particles_of_a_large_fluid_pass_but_more_or_one_above_the_ceiling_stop_it():
+    scene = ws.Scene(dim=2, spacing=0.005, gravity=(0.0, -G))
+    scene.add_tank((0.0, 0.0), (0.4, 0.25))
+    scene.add_fluid_block((0.0, 0.0), (0.25, 0.2))
+    sim = scene.build(device="cpu")
+    allowance = ws.options.speed_allowance(sim.fluid_count)
+    assert sim.fluid_count == 2000 and allowance == 2
+    limit = sim.speed_limit
+    for slot in range(allowance):  # as many as allowed, below the ceiling: an impact's few
+        _inject(sim, 10 + slot, velocity=(0.95 * ws.options.SPEED_CEILING_FACTOR * limit, 0.0, 0.0))
+    sim.check_divergence()
+    pid = _inject(sim, 100, velocity=(0.0, 1.5 * limit, 0.0))  # one more
+    error = _diverged(sim)
+    speed = error.details["speed"]
+    assert speed["count"] == allowance + 1 and speed["allowance"] == allowance
+    ceiling = ws.options.SPEED_CEILING_FACTOR * limit
+    assert f"({allowance} allowed, none above {ceiling:.3g} m/s)" in str(error)
+    _inject(sim, 100, velocity=(0.0, 0.5 * limit, 0.0))
+    _inject(sim, 10, velocity=(0.0, 0.0, 0.0))
+    sim.check_divergence()
+    pid = _inject(sim, 200, velocity=(0.0, -1.05 * ceiling, 0.0))  # within the count, above the ceiling
+    speed = _diverged(sim).details["speed"]
+    assert speed["ids"][0] == pid and speed["ceiling"] == pytest.approx(ceiling)
+
+
 def test_an_escaped_particle_is_named_with_its_position():
     """The guard's domain is the tank grown by h + dx (the walls' thickness): a particle 0.5 m beyond the right wall
     has left it, one on the wall's outer layer has not."""
@@ -191,3 +216,25 @@ def test_an_open_floor_keeps_the_speed_limit_of_the_tank():
         limits.append(scene.build(device="cpu").speed_limit)
     assert limits[1] == pytest.approx(limits[0], rel=1e-6)
     assert limits[0] == pytest.approx(4.0 * math.sqrt(2 * G * 0.145), rel=1e-4)  # top particle 0.145 m to the floor
+
+
+def test_a_runs_peak_speeds_are_the_guards_largest_speeds_of_each_frame(device):
+    scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -G))
+    scene.add_tank((0.0, 0.0), (0.3, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.2))
+    sim = scene.build(device=device)
+    frame_end_speeds = []
+
+    def on_frame(s, frame):
+        if frame > 0:
+            frame_end_speeds.append(float(np.linalg.norm(s.velocities(), axis=1).max()))
+
+    summary = sim.run(0.1, fps=50, progress=False, on_frame=on_frame)
+    peaks = summary["frame_peak_speeds"]
+    assert len(peaks) == len(frame_end_speeds) == 5
+    # the guard's last check of a frame reads the frame's end state; earlier batches may read more
+    assert all(p >= s for p, s in zip(peaks, frame_end_speeds))
+    # the column falls and spreads: each frame's peak is above the last frame's end speed, and well below the limit
+    assert all(p > s for p, s in zip(peaks[1:], frame_end_speeds[:-1]))
+    assert summary["peak_speed"] == max(peaks) < summary["speed_limit"] == sim.speed_limit
+    assert summary["peak_speed"] > 0.5 * G * 0.1  # half the free fall's speed after 0.1 s

@@ -1,8 +1,10 @@
 """Divergence guard: a cheap on-device check of the particle state, read by the host once per batch of substeps.
 
-Per particle (``check_particles``): a non-finite position or velocity, a speed above the limit, a position outside
-the tank grown by its walls. Per run: a neighbour list that overflowed (``check_neighbour_overflow``) and, with
-``Numerics.clamp_policy="diverge"``, a particle the safety clamp had to move back into the tank (``check_clamps``).
+Per particle (``check_particles``): a non-finite position or velocity, a speed above SPEED_CEILING_FACTOR times the
+limit, a position outside the tank grown by its walls; per check, more particles above the limit than the allowance
+(``options.SPEED_ALLOWANCE`` of the fluid: an impact may throw a few particles beyond it in a sound run). Per run: a
+neighbour list that overflowed (``check_neighbour_overflow``) and, with ``Numerics.clamp_policy="diverge"``, a
+particle the safety clamp had to move back into the tank (``check_clamps``).
 The host reads one word of flags; only when one is set does it copy the particles back to say which ones failed
 (``describe_failures``).
 
@@ -21,7 +23,7 @@ import math
 import numpy as np
 import warp as wp
 
-from ..options import SPEED_OF_SOUND_FACTOR
+from ..options import SPEED_CEILING_FACTOR, SPEED_OF_SOUND_FACTOR
 
 NON_FINITE = 1
 RUNAWAY_SPEED = 2
@@ -67,12 +69,14 @@ def check_particles(
     velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
     speed_limit: float,  # m/s, at t = 0
     speed_growth: float,  # m/s^2: the limit rises by this times the simulated time (gravity with no floor)
+    ceiling_factor: float,  # the speed ceiling over the limit (options.SPEED_CEILING_FACTOR)
     time: wp.array(dtype=wp.float64),  # (1,), s, the clock's time
     domain_lower: wp.vec3,  # m (the tank's interior grown by the wall thickness)
     domain_upper: wp.vec3,  # m
     check_domain: int,
     flags: wp.array(dtype=wp.int32),  # (1,), bitwise OR of the failures found
     worst_speed: wp.array(dtype=wp.float32),  # (1,), m/s, atomic max
+    fast_count: wp.array(dtype=wp.int32),  # (1,), particles above the limit (atomic add)
 ):
     i = wp.tid()
     x = positions[i]
@@ -82,23 +86,48 @@ def check_particles(
         wp.atomic_or(flags, 0, NON_FINITE)
         return
     wp.atomic_max(worst_speed, 0, s)
-    if s > speed_limit + speed_growth * float(time[0]):
-        wp.atomic_or(flags, 0, RUNAWAY_SPEED)
+    limit = speed_limit + speed_growth * float(time[0])
+    if s > limit:
+        wp.atomic_add(fast_count, 0, 1)
+        if s > ceiling_factor * limit:
+            wp.atomic_or(flags, 0, RUNAWAY_SPEED)
     if check_domain != 0:
         for a in range(3):
             if x[a] < domain_lower[a] or x[a] > domain_upper[a]:
                 wp.atomic_or(flags, 0, ESCAPED)
 
 
+@wp.kernel
+def check_fast_count(
+    fast_count: wp.array(dtype=wp.int32),  # (1,), particles above the speed limit at this check
+    allowance: int,  # particles tolerated above it (options.SPEED_ALLOWANCE of the fluid particles)
+    flags: wp.array(dtype=wp.int32),  # (1,), bitwise OR of the failures found
+):
+    if fast_count[0] > allowance:
+        wp.atomic_or(flags, 0, RUNAWAY_SPEED)
+
+
+@wp.kernel
+def keep_peak_speed(
+    worst_speed: wp.array(dtype=wp.float32),  # (1,), m/s, the largest speed of this check
+    peak_speed: wp.array(dtype=wp.float32),  # (1,), m/s, the largest speed of the checks since it was zeroed
+):
+    peak_speed[0] = wp.max(peak_speed[0], worst_speed[0])
+
+
 def launch_particle_checks(model, positions, velocities, count: int, speed_limit: float, speed_growth: float,
-                           time, neighbours, flags, worst_speed):
-    """The guard's checks of ``count`` particles (``check_particles``: finite, below the speed limit at ``time``,
-    inside the tank grown by h + dx) and of the neighbour list's overflow (``neighbours``: a ``NeighbourList`` or
-    None), OR-ed into ``flags`` and with the largest speed into ``worst_speed`` (both zeroed here). Returns the box
-    checked ((lower, upper) wp.vec3 in m, or None without a tank)."""
+                           time, neighbours, flags, worst_speed, fast_count, allowance=None, peak_speed=None):
+    """The guard's checks of ``count`` particles (``check_particles``: finite, inside the tank grown by h + dx, no
+    faster than SPEED_CEILING_FACTOR times the speed limit at ``time``, and, where ``allowance`` is given, at most
+    that many above the limit) and of the neighbour list's overflow (``neighbours``: a ``NeighbourList`` or None),
+    OR-ed into ``flags``, with the largest speed into ``worst_speed`` and the count above the limit into
+    ``fast_count`` (all three zeroed here) and, if given, into the running maximum ``peak_speed`` (not zeroed). A
+    caller that passes no ``allowance`` compares ``fast_count`` itself (over all ranks). Returns the box checked
+    ((lower, upper) wp.vec3 in m, or None without a tank)."""
     m = model
     flags.zero_()
     worst_speed.zero_()
+    fast_count.zero_()
     box = None
     lo = hi = wp.vec3(0.0)
     if m.domain_lower is not None:
@@ -107,8 +136,12 @@ def launch_particle_checks(model, positions, velocities, count: int, speed_limit
         hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
         box = (lo, hi)
     wp.launch(check_particles, dim=count, device=m.device,
-              inputs=[positions, velocities, float(speed_limit), float(speed_growth), time, lo, hi,
-                      int(box is not None), flags, worst_speed])
+              inputs=[positions, velocities, float(speed_limit), float(speed_growth), float(SPEED_CEILING_FACTOR),
+                      time, lo, hi, int(box is not None), flags, worst_speed, fast_count])
+    if allowance is not None:
+        wp.launch(check_fast_count, dim=1, device=m.device, inputs=[fast_count, int(allowance), flags])
+    if peak_speed is not None:
+        wp.launch(keep_peak_speed, dim=1, device=m.device, inputs=[worst_speed, peak_speed])
     if neighbours is not None:
         wp.launch(check_neighbour_overflow, dim=1, device=m.device, inputs=[neighbours.overflow, flags])
     return box
@@ -232,10 +265,11 @@ def _listing(ids: np.ndarray, positions: np.ndarray, picked: np.ndarray, dim: in
     return shown + more
 
 
-def describe_failures(state, flags: int, limit: float, lower, upper, dim: int) -> tuple[dict, str]:
+def describe_failures(state, flags: int, limit: float, lower, upper, dim: int, allowance: int = 0) -> tuple[dict, str]:
     """(details, text) of the particles that failed the checks of ``flags``: by quantity their count, the first
-    LISTED ids (permanent ``State.ids``) and positions (m), and for the speed the largest one and the limit (m/s).
-    Copies the State back to the host: only called once a check failed."""
+    LISTED ids (permanent ``State.ids``) and positions (m), and for the speed the largest one, the limit and the
+    ceiling (m/s) and the ``allowance`` (particles tolerated above the limit). Copies the State back to the host:
+    only called once a check failed."""
     x = state.positions.numpy().astype(np.float64)
     v = state.velocities.numpy().astype(np.float64)
     ids = state.ids.numpy()
@@ -249,10 +283,12 @@ def describe_failures(state, flags: int, limit: float, lower, upper, dim: int) -
     if flags & RUNAWAY_SPEED:
         fast = np.flatnonzero(speed > limit)
         fast = fast[np.argsort(-speed[fast], kind="stable")]
+        ceiling = SPEED_CEILING_FACTOR * limit
         details[QUANTITY_NAMES[RUNAWAY_SPEED]] = {"count": len(fast), "ids": ids[fast[:LISTED]].tolist(),
-                                                  "worst": float(speed.max()), "limit": float(limit)}
-        texts.append(f"{len(fast)} faster than {limit:.3g} m/s, the fastest {speed.max():.3g} m/s "
-                     f"({_listing(ids, x, fast, dim)})")
+                                                  "worst": float(speed.max()), "limit": float(limit),
+                                                  "ceiling": float(ceiling), "allowance": int(allowance)}
+        texts.append(f"{len(fast)} faster than {limit:.3g} m/s ({allowance} allowed, none above {ceiling:.3g} m/s), "
+                     f"the fastest {speed.max():.3g} m/s ({_listing(ids, x, fast, dim)})")
     if flags & ESCAPED and lower is not None:
         lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
         out = np.flatnonzero(finite & np.any((x < lo) | (x > hi), axis=1))

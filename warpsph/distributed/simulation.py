@@ -43,7 +43,7 @@ from ..control import Clock, ClockReadings
 from ..diagnostics import guard as _guard
 from ..errors import CheckpointError, SimulationDiverged
 from ..model import Model
-from ..options import available_cpus, clamp_allowance
+from ..options import available_cpus, clamp_allowance, speed_allowance
 from ..simulation import Simulation, check_frame_attributes, frame_count, iterations_done
 from ..solvers import solver_class
 from ..state import State
@@ -151,6 +151,7 @@ class DistributedSimulation(ClockReadings):
         self._placed = False  # whether the local arrays hold this substep's owned and ghost particles
         self._flags = wp.zeros(1, dtype=wp.int32, device=m.device)
         self._worst_speed = wp.zeros(1, dtype=wp.float32, device=m.device)
+        self._fast_count = wp.zeros(1, dtype=wp.int32, device=m.device)  # owned particles above the speed limit
         self._local_model()
         self._place_particles()
         self._placed = True
@@ -332,13 +333,15 @@ class DistributedSimulation(ClockReadings):
         s = self._states[0]
         _guard.launch_particle_checks(m, s.positions, s.velocities, self.owned_count, self.speed_limit,
                                       self.speed_growth, self.clock.time, getattr(self.solver, "neighbours", None),
-                                      self._flags, self._worst_speed)
-        # one collective: every rank's (flags, largest speed, clamp count)
+                                      self._flags, self._worst_speed, self._fast_count)
+        # one collective: every rank's (flags, largest speed, clamp count, count above the speed limit)
         rows = self.comm.allgather((int(self._flags.numpy()[0]), float(self._worst_speed.numpy()[0]),
-                                    int(self.solver.clamp_count.numpy()[0])))
+                                    int(self.solver.clamp_count.numpy()[0]), int(self._fast_count.numpy()[0])))
         clamped = m.numerics.clamp_policy == "diverge" and \
             sum(row[2] for row in rows) > clamp_allowance(self.global_count)
-        flags = [row[0] | (_guard.CLAMPED if clamped else 0) for row in rows]
+        fast = sum(row[3] for row in rows) > speed_allowance(self.global_count)
+        flags = [row[0] | (_guard.CLAMPED if clamped else 0) | (_guard.RUNAWAY_SPEED if fast and row[3] else 0)
+                 for row in rows]
         every = functools.reduce(operator.or_, flags)
         speed = max(row[1] for row in rows)
         if not every:
