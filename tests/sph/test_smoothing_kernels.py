@@ -350,3 +350,30 @@ def test_lattice_normalised_functions_sum_to_one_over_the_lattice(device, name, 
 def test_bad_scale_is_refused(scale):
     with pytest.raises(ValueError, match="scale"):
         kernel_functions("wendland_c2", 2, scale)
+
+
+@pytest.mark.parametrize("ratio", [2.0, 3.0])
+def test_jacobi_bound_is_the_largest_eigenvalue_of_the_assembled_pressure_operator(ratio):
+    # the DFSPH pressure operator assembled as a matrix on a periodic 12 x 12 lattice (dx = 1, m = 1): a stiffness
+    # k corrects dv_i = -sum_j (k_i + k_j) grad W_ij and so the predicted density by sum_j (dv_i - dv_j) . grad W_ij
+    n, h = 12, ratio
+    offsets, _, grad, _ = K._lattice_samples("wendland_c2", 2, h, 1.0)
+    near = np.sum(grad * grad, axis=1) > 0.0
+    offsets, grad = np.rint(offsets[near]).astype(int), grad[near]
+    cells = np.array([(a, b) for a in range(n) for b in range(n)])
+    index = {tuple(c): k for k, c in enumerate(cells)}
+    neighbour = np.array([[index[tuple((c - r) % n)] for r in offsets] for c in cells])  # x_j = x_i - r
+    dv = np.zeros((n * n, n * n, 2))  # dv_i per unit k_l: (i, l, axis)
+    for i in range(n * n):
+        for j, g in zip(neighbour[i], grad):
+            dv[i, i] -= g
+            dv[i, j] -= g
+    operator = np.zeros((n * n, n * n))  # minus the density change of i per unit k_l
+    for i in range(n * n):
+        for j, g in zip(neighbour[i], grad):
+            operator[i] -= (dv[i] - dv[j]) @ g
+    largest = np.linalg.eigvalsh(0.5 * (operator + operator.T)).max() / np.sum(grad * grad)
+    # the lattice's wavenumbers 2 pi m / 12 are among 13 samples of [-pi, pi]
+    assert K.lattice_jacobi_bound("wendland_c2", 2, h, 1.0, samples=13) == pytest.approx(largest, rel=1e-5)
+    # the plain Jacobi update (relaxation 1) overshoots a mode at both supports, more at 3 dx
+    assert largest > 2.0

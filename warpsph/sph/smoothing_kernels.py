@@ -480,3 +480,24 @@ def lattice_laplacian_moment(name: str, dim: int, h: float, spacing: float) -> f
         return None
     offsets, w, _, lap = _lattice_samples(name, dim, h, spacing)
     return float(np.sum(np.sum(offsets**2, axis=1) * lap) / np.sum(w) / (2 * dim))
+
+
+def lattice_jacobi_bound(name: str, dim: int, h: float, spacing: float, samples: int = 48) -> float:
+    """The largest eigenvalue of DFSPH's Jacobi-scaled pressure operator on the infinite resting lattice, dimensionless.
+
+    A stiffness field k_j = exp(i q . x_j) corrects the velocities by dv_i = -m k_i G(q), G(q) = sum_r grad W(r)
+    exp(-i q . r) (r = x_i - x_j over the lattice; G is imaginary since grad W is odd), which changes the predicted
+    density by -dt m^2 |S(q)|^2 k_i, S(q) = sum_r grad W(r) sin(q . r). DFSPH's Jacobi update divides by its factor's
+    diagonal, dt m^2 sum_r |grad W(r)|^2 in the interior (Bender & Koschier 2017, Eq. 8, with sum_r grad W = 0), so
+    each update multiplies the mode's residual by 1 - lambda(q), lambda(q) = |S(q)|^2 / sum_r |grad W(r)|^2. The plain
+    update converges where lambda < 2 for every q; returns max_q lambda(q) over ``samples`` wavenumbers per axis in
+    [-pi/dx, pi/dx] (a mode of q and of -q is the same). Wendland C2: 2.12 in 2D and 2.6 in 3D at h = 2 dx, 3.3 and 6.2
+    at 3 dx (docs/physics.md#known-limits-of-dfsphs-pressure)."""
+    offsets, _, grad, _ = _lattice_samples(name, dim, h, spacing)
+    diagonal = float(np.sum(grad * grad))
+    if not diagonal > 0.0:
+        raise ValueError(f"no lattice neighbour within h = {h!r} of spacing {spacing!r}")
+    q = np.linspace(-math.pi, math.pi, int(samples)) / float(spacing)
+    waves = np.array(np.meshgrid(*[q] * dim, indexing="ij")).reshape(dim, -1).T  # (samples^dim, dim), 1/m
+    s = np.sin(waves @ offsets.T) @ grad  # (samples^dim, dim), S(q) in the kernel gradient's units
+    return float(np.max(np.sum(s * s, axis=1)) / diagonal)
