@@ -27,13 +27,16 @@ which is the numerical dissipation), the second harmonic, the wavenumber from th
 the probes against k.
 
 What was measured (CPU; docs/moving_boundaries.md#validation): the fluid next to the piston moves with the full
-stroke (its first column's amplitude 0.999 S/2 at d/10); with NUMERICS (h = 3 dx, alpha = 0.02, no density
+stroke (its first column's amplitude 0.999 S/2 at d/10); with WCSPH's NUMERICS (h = 3 dx, alpha = 0.02, no density
 diffusion; a run's own numerics take precedence) H / H_theory = 0.94, 0.94, 0.97, 0.91 at 1, 2, 3, 5 d from the
 piston at d/10 and 0.98, 0.98, 0.95, 0.95 at d/20, the period the piston's to 0.3 %, the wavenumber from the probes'
 phases 9.9 and 9.8 1/m against 10. At the default h = 2 dx the kernel reaches only the 8 nearest lattice neighbours
 and the waves lose their height along the tank to particle noise (d/10: 1.01, 0.91, 0.87, 0.81; no better at d/20;
 docs/moving_boundaries.md#numerics-for-waves); the WCSPH defaults alpha = 0.1 and delta = 0.1 take 0.03 off at 2 d
-and 0.08 at 5 d (d/10, h = 3 dx); DFSPH gives 0.85 at 2 d. Levels d / dx = 10, 20, 40, 80 (H / dx = 1 to 8).
+and 0.08 at 5 d (d/10, h = 3 dx); DFSPH gives 0.85 at 2 d. DFSPH runs at its default h = 2 dx (at 3 dx it does
+not keep a tank at rest; docs/physics.md#known-limits-of-dfsphs-pressure) without artificial viscosity, which is
+what damps its waves (alpha 0.02: H / H_theory 0.77 at 2 d at level 0; alpha 0: 0.91, and 0.99 at d/20). Levels
+d / dx = 10, 20, 40, 80 (H / dx = 1 to 8).
 """
 
 from __future__ import annotations
@@ -59,8 +62,9 @@ MEASURED_PROBE = 1  # the probe the results are read at (x_0 + 2 d)
 WINDOW = (3.0, 6.0)  # periods: the fitted stretch of the record
 SAMPLES_PER_PERIOD = 20
 DIVISIONS = (10, 20, 40, 80)  # d / dx per level
-#: the numerics the case runs with unless a run passes its own (see the module docstring)
-NUMERICS = {"alpha": 0.02, "density_diffusion": 0.0, "support_ratio": 3.0}
+#: the numerics the case runs with, by solver, unless a run passes its own (see the module docstring)
+NUMERICS = {"wcsph": {"alpha": 0.02, "density_diffusion": 0.0, "support_ratio": 3.0},
+            "dfsph": {"alpha": 0.0, "support_ratio": 2.0}}
 #: the target on the wave height (the task's 10 %) and on the period
 HEIGHT_TOLERANCE = 0.10
 PERIOD_TOLERANCE = 0.02
@@ -147,12 +151,13 @@ def simulate(spacing: float, device=None, **numerics) -> dict:
 
 
 def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None) -> list[CaseResult]:
-    """The wave tank at ``level``; ``numerics``: Scene.build keywords on top of NUMERICS (recorded in the details
-    and marked in the case name, ``wavemaker_2d_height[dfsph]``)."""
+    """The wave tank at ``level``; ``numerics``: Scene.build keywords on top of the solver's NUMERICS (recorded in
+    the details and marked in the case name, ``wavemaker_2d_height[dfsph]``)."""
     level = check_level(level, len(DIVISIONS) - 1)
     numerics = check_numerics(numerics)
     spacing = DEPTH / DIVISIONS[level]
-    out = simulate(spacing, device, **{**NUMERICS, **numerics})
+    used = {**NUMERICS.get(numerics.get("solver"), NUMERICS["wcsph"]), **numerics}  # build names a bad solver
+    out = simulate(spacing, device, **used)
     sim, t, eta, omega, k, period = out["sim"], out["times"], out["eta"], out["omega"], out["k"], out["period"]
     theory = STROKE * biesel_height_over_stroke(KD)
     window = (t >= WINDOW[0] * period - 1e-9) & (t <= WINDOW[1] * period + 1e-9)
@@ -176,7 +181,7 @@ def run(level: int = 0, device=None, out_dir=None, numerics: dict | None = None)
                "T_measured_s": measured_period, "T_zero_crossings_s": crossing_period, "T_piston_s": period,
                "k_theory_1_m": k,
                "k_from_probe_phases_1_m": k_measured, "window_periods": list(WINDOW),
-               "numerics_used": {**NUMERICS, **numerics}, "substeps": sim.substeps, "clamped": sim.clamped_count,
+               "numerics_used": used, "substeps": sim.substeps, "clamped": sim.clamped_count,
                "obstacle_penetrations": sim.obstacle_penetrations}
 
     def draw(fig):
