@@ -7,7 +7,8 @@ around the box (blocks around it, ``blocks_around``) and starts at the hydrostat
 free surface, p = rho0 g (D - y) (every particle's mass and density from the solver's ``initial_densities``: the
 blocks' own start would put the block under the box at the pressure of its own top). Then T_SETTLE = 2 sqrt(D/g)
 at rest, and the force is read after every substep of the next AVERAGE_TIME and averaged over time, each substep
-weighted by its dt.
+weighted by its dt; the window grows by AVERAGE_TIME until the average's standard error is at most
+STANDARD_ERROR_TARGET of the tolerance (0.5 %), up to MAX_AVERAGE_TIME.
 
 Result (the y component F_y of the force, its time average): ``buoyancy_<d>d``, |F_y / (rho0 g V) - 1|, target
 TOLERANCE = 2 %.
@@ -51,7 +52,11 @@ G = 9.81
 RHO0 = 1000.0
 DIVISIONS = {2: (10, 20, 40, 80), 3: (6, 8, 12, 16)}  # a / dx per level
 T_SETTLE = 2.0 * np.sqrt(DEPTH / G)  # s
-AVERAGE_TIME = 0.25  # s: the window the force is averaged over
+AVERAGE_TIME = 0.25  # s: the shortest window the force is averaged over, and the step it is lengthened by
+MAX_AVERAGE_TIME = 2.0  # s: the longest window
+#: the window is lengthened until the time average's standard error is at most this fraction of TOLERANCE (or the
+#: window is MAX_AVERAGE_TIME long): a figure whose noise is as large as its tolerance cannot tell a pass from a miss
+STANDARD_ERROR_TARGET = 0.25
 BATCHES = 10  # runs of the window whose means give the time average's standard error (details)
 #: the target (the task's 2 %)
 TOLERANCE = 0.02
@@ -128,12 +133,19 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     clock = Stopwatch()
     sim.advance_to(T_SETTLE)
     samples, steps = [], []
-    while sim.time < T_SETTLE + AVERAGE_TIME:
-        start = sim.time
-        sim.substep()
-        steps.append(sim.time - start)
-        box_force, *_, tank_force = sim.obstacle_forces()
-        samples.append((box_force.force, box_force.viscous_force, box_force.torque, tank_force.force))
+    archimedes = RHO0 * G * float(np.prod(np.asarray(hi) - np.asarray(lo)))  # N (N/m in 2D)
+    window = AVERAGE_TIME
+    while True:
+        while sim.time < T_SETTLE + window:
+            start = sim.time
+            sim.substep()
+            steps.append(sim.time - start)
+            box_force, *_, tank_force = sim.obstacle_forces()
+            samples.append((box_force.force, box_force.viscous_force, box_force.torque, tank_force.force))
+        error = batch_standard_error(np.array([f[1] for f, *_ in samples]), np.array(steps)) / archimedes
+        if error <= STANDARD_ERROR_TARGET * TOLERANCE or window >= MAX_AVERAGE_TIME - 1e-9:
+            break
+        window += AVERAGE_TIME
     wall = clock.elapsed
     steps = np.array(steps)  # s, each substep's dt
     weights = steps / steps.sum()  # each substep's share of the window's time
@@ -142,16 +154,15 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     masses = sim.state.masses.numpy().astype(np.float64)
     rho_f = float(masses.mean()) / spacing**dim  # kg/m^3, the fluid's mass per lattice cell
     f_y = float(weights @ force[:, 1])
-    archimedes = RHO0 * G * volume
     weight = float(masses.sum()) * G
     walls = float(weights @ (force[:, 1] + tank[:, 1]))  # what the fluid exerts on all walls: -M g at rest
     common = dict(spacing=spacing, particles=sim.fluid_count, wall_time=wall, device=str(sim.model.device))
-    details = {"side_over_dx": DIVISIONS[dim][level], "settle_time_s": T_SETTLE, "average_time_s": AVERAGE_TIME,
+    details = {"side_over_dx": DIVISIONS[dim][level], "settle_time_s": T_SETTLE, "average_time_s": window,
                "average_substeps": len(steps),
                "force_y_N": f_y, "rho0_g_V_N": archimedes, "rho_f_kg_m3": rho_f,
                "force_over_rho0_g_V": f_y / archimedes, "force_over_rho_f_g_V": f_y / (rho_f * G * volume),
                "force_y_spread": float(np.std(force[:, 1]) / archimedes),  # one substep's, unweighted
-               "force_y_standard_error": batch_standard_error(force[:, 1], steps) / archimedes,
+               "force_y_standard_error": error,
                "force_y_unweighted_mean_over_rho0_g_V": float(force[:, 1].mean()) / archimedes,
                "force_x_over_rho0_g_V": float(weights @ force[:, 0]) / archimedes,
                "viscous_y_over_rho0_g_V": float(weights @ viscous[:, 1]) / archimedes,
