@@ -6,8 +6,10 @@ staircase of obstacle boxes rising at ``slope`` above the still water, takes the
 height at S 2 (cosh 2kd - 1) / (sinh 2kd + 2kd) (``warpsph.validation.wavemaker``). 2D by default, 3D with
 ``--set dim=3`` (the tank ``width`` deep). The scene runs at h = 3 dx (``set_numerics(support_ratio=3)``: at the
 default h = 2 dx the lattice turns the waves' energy into particle noise, docs/moving_boundaries.md); add
-``--numerics alpha=0.02 density_diffusion=0`` for waves that keep their height further along the tank. 1 s takes
-about 10 s on a 2-core CPU in 2D and 40 s in 3D.
+``--numerics alpha=0.02 density_diffusion=0`` for waves that keep their height further along the tank. With DFSPH
+pass ``--numerics solver=dfsph support_ratio=2 alpha=0`` (at h = 3 dx DFSPH does not keep water at rest, and its
+artificial viscosity damps the waves; docs/validation.md#what-still-misses). 1 s takes about 10 s on a 2-core CPU in
+2D and 40 s in 3D.
 """
 
 import math
