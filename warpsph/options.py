@@ -65,16 +65,18 @@ CLAMP_POLICIES = ("diverge", "count")
 #: run of fewer than 1000 particles diverges at its first clamp). One simulated second of the 3D dam break at 1e6
 #: particles (H200) clamps 3 particles with WCSPH and 327 with DFSPH at the impact on the far wall, a local defect of
 #: the wall layers in a run that is otherwise sound; a run made unstable by its time step is stopped by the speed
-#: limit before it clamps (the 3D dam break at cfl 2.5: at t = 0.13 s). docs/user_guide.md#errors-and-limits
+#: limit before it clamps (the 3D dam break at cfl 2.5: at t = 0.21 s). docs/user_guide.md#errors-and-limits
 CLAMP_ALLOWANCE = 1.0e-3
 #: particles tolerated above the divergence guard's speed limit at one check, as a fraction of the fluid particles
-#: (floored: a run of fewer than 1000 particles diverges at its first); one particle above SPEED_CEILING_FACTOR times
+#: (floored: a run of fewer than 10,000 particles diverges at its first); one particle above SPEED_CEILING_FACTOR times
 #: the limit stops a run whatever the count. The 3D dam break at 1e6 particles (WCSPH, H100) throws single particles
 #: and small clusters beyond the limit (4x the reference speed) where the overturning wave plunges back onto the
 #: floor flow: one at 5.2x at t = 0.75 s, compressed 11 % (the water hammer of a 2 m/s collision at c0 = 20 m/s), and
 #: 7 at up to 8.5x at t = 0.86 s; within a few ms they are below 3x again, the fluid's energy falls throughout and the
-#: run reaches 1 s. docs/user_guide.md#errors-and-limits
-SPEED_ALLOWANCE = 1.0e-3
+#: run reaches 1 s. An unstable run's first fast particles are followed by more within a few checks, but at 1e-3 the
+#: 1000-particle dam break at cfl 2.5 (one particle at 1.1x the limit at t = 0.21 s) ran on to 31 of them and
+#: 7500x the limit at 0.27 s. docs/user_guide.md#errors-and-limits
+SPEED_ALLOWANCE = 1.0e-4
 #: the speed ceiling over the speed limit: 10x the reference speed, the speed of sound where c0 takes its default of
 #: 10x it (beyond c0 the weakly compressible model has no meaning). The stability map's stable runs peak at 3.2x the
 #: reference speed, the 1e6 dam break at 8.5x, the map's diverged runs reach 16x

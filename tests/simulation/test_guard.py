@@ -66,12 +66,12 @@ def test_a_speed_above_the_limit_is_named_and_one_below_it_passes():
 
 
 def test_a_few_fast_particles_of_a_large_fluid_pass_but_more_or_one_above_the_ceiling_stop_it():
-    scene = ws.Scene(dim=2, spacing=0.005, gravity=(0.0, -G))
+    scene = ws.Scene(dim=2, spacing=0.001, gravity=(0.0, -G))
     scene.add_tank((0.0, 0.0), (0.4, 0.25))
-    scene.add_fluid_block((0.0, 0.0), (0.25, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.2, 0.1))
     sim = scene.build(device="cpu")
     allowance = ws.options.speed_allowance(sim.fluid_count)
-    assert sim.fluid_count == 2000 and allowance == 2
+    assert sim.fluid_count == 20000 and allowance == 2
     limit = sim.speed_limit
     for slot in range(allowance):  # as many as allowed, below the ceiling: an impact's few
         _inject(sim, 10 + slot, velocity=(0.95 * ws.options.SPEED_CEILING_FACTOR * limit, 0.0, 0.0))
