@@ -23,7 +23,8 @@ import math
 import numpy as np
 import warp as wp
 
-from ..options import SPEED_CEILING_FACTOR, SPEED_OF_SOUND_FACTOR
+from .. import options
+from ..options import SPEED_OF_SOUND_FACTOR
 
 NON_FINITE = 1
 RUNAWAY_SPEED = 2
@@ -136,8 +137,9 @@ def launch_particle_checks(model, positions, velocities, count: int, speed_limit
         hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
         box = (lo, hi)
     wp.launch(check_particles, dim=count, device=m.device,
-              inputs=[positions, velocities, float(speed_limit), float(speed_growth), float(SPEED_CEILING_FACTOR),
-                      time, lo, hi, int(box is not None), flags, worst_speed, fast_count])
+              inputs=[positions, velocities, float(speed_limit), float(speed_growth),
+                      float(options.SPEED_CEILING_FACTOR), time, lo, hi, int(box is not None), flags, worst_speed,
+                      fast_count])
     if allowance is not None:
         wp.launch(check_fast_count, dim=1, device=m.device, inputs=[fast_count, int(allowance), flags])
     if peak_speed is not None:
@@ -283,7 +285,7 @@ def describe_failures(state, flags: int, limit: float, lower, upper, dim: int, a
     if flags & RUNAWAY_SPEED:
         fast = np.flatnonzero(speed > limit)
         fast = fast[np.argsort(-speed[fast], kind="stable")]
-        ceiling = SPEED_CEILING_FACTOR * limit
+        ceiling = options.SPEED_CEILING_FACTOR * limit  # read now: a script may have changed it
         details[QUANTITY_NAMES[RUNAWAY_SPEED]] = {"count": len(fast), "ids": ids[fast[:LISTED]].tolist(),
                                                   "worst": float(speed.max()), "limit": float(limit),
                                                   "ceiling": float(ceiling), "allowance": int(allowance)}
