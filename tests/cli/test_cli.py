@@ -34,8 +34,9 @@ def test_run_writes_usd_and_prints_summary(tmp_path, capsys):
     for name in ("density", "pressure", "speed"):
         assert name in frames[-1]
     for label in ("particles:", "boundary particles:", "substeps:", "frames:", "wall time:",
-                  "simulated s per wall s", "clamped particles:", "output:", "device:"):
+                  "simulated s per wall s", "clamped particles:", "peak speed:", "output:", "device:"):
         assert label in out, label
+    assert "m/s (the divergence guard's limit" in out
     assert "frames:             3" in out
     assert str(out_path) in out
     assert "cpu" in out

@@ -51,6 +51,8 @@ def format_summary(s: dict) -> str:
         ("wall time", f"{wall:.3f} s"),
         ("simulated", f"{sim_s:g} s ({rate} simulated s per wall s)"),
         ("clamped particles", f"{s['clamped']}"),
+        *([("peak speed", f"{s['peak_speed']:.3g} m/s (the divergence guard's limit {s['speed_limit']:.3g} m/s)")]
+          if "peak_speed" in s else []),
         ("inside obstacles", f"{s.get('obstacle_penetrations', 0)} (most at one check)"),
     ]
     for name in ("density", "divergence"):
