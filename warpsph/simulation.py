@@ -456,8 +456,9 @@ class Simulation(ClockReadings):
         has a non-finite position or velocity, a speed above ``speed_limit`` (m/s) or left the tank and its walls."""
         m = self.model
         neighbours = getattr(self.solver, "neighbours", None)  # the per-step neighbour list (Numerics.neighbour_list)
-        box = _guard.launch_particle_checks(m, self.state.positions, self.state.velocities, self.fluid_count,
-                                            self.speed_limit, self.speed_growth, self.clock.time, neighbours,
+        box = _guard.launch_particle_checks(m, self.state.positions, self.state.velocities, self.state.densities,
+                                            self.fluid_count, self.speed_limit, self.speed_growth, self.clock.time,
+                                            neighbours,
                                             self._guard_flags, self._guard_speed, self._guard_fast,
                                             speed_allowance(self.fluid_count), self._guard_peak)
         if m.numerics.clamp_policy == "diverge":

@@ -51,6 +51,18 @@ def test_a_nan_is_named_with_its_particle(where):
     assert f"1 non-finite (id {pid} " in str(error)
 
 
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_a_position_that_turns_nan_in_a_step_is_named_not_hidden_by_the_clamp(solver):
+    sim = dam_break(solver=solver)
+    pid = _inject(sim, 11, position=(0.05, math.nan, 0.0))
+    sim.substep()  # the safety clamp puts the NaN on a face of the tank; the particle must still read as non-finite
+    slot = int(np.flatnonzero(sim.state.ids.numpy() == pid)[0])
+    assert np.isfinite(sim.state.positions.numpy()[slot]).all()  # the neighbour scans see a position in the tank
+    error = _diverged(sim)
+    assert error.quantity == "non-finite position or velocity"
+    assert pid in error.details["non-finite position or velocity"]["ids"]
+
+
 def test_a_speed_above_the_limit_is_named_and_one_below_it_passes():
     sim = dam_break()
     limit = sim.speed_limit

@@ -1,6 +1,7 @@
 """Divergence guard: a cheap on-device check of the particle state, read by the host once per batch of substeps.
 
-Per particle (``check_particles``): a non-finite position or velocity, a speed above SPEED_CEILING_FACTOR times the
+Per particle (``check_particles``): a non-finite position or velocity (or density: the mark WCSPH's continuity drift
+leaves on a particle whose position the safety clamp put back from NaN), a speed above SPEED_CEILING_FACTOR times the
 limit, a position outside the tank grown by its walls; per check, more particles above the limit than the allowance
 (``options.SPEED_ALLOWANCE`` of the fluid: an impact may throw a few particles beyond it in a sound run). Per run: a
 neighbour list that overflowed (``check_neighbour_overflow``) and, with ``Numerics.clamp_policy="diverge"``, a
@@ -68,6 +69,7 @@ def check_clamps(
 def check_particles(
     positions: wp.array(dtype=wp.vec3),  # m, (N,)
     velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
+    densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
     speed_limit: float,  # m/s, at t = 0
     speed_growth: float,  # m/s^2: the limit rises by this times the simulated time (gravity with no floor)
     ceiling_factor: float,  # the speed ceiling over the limit (options.SPEED_CEILING_FACTOR)
@@ -83,7 +85,7 @@ def check_particles(
     x = positions[i]
     v = velocities[i]
     s = wp.length(v)
-    if not (wp.isfinite(x) and wp.isfinite(v)):
+    if not (wp.isfinite(x) and wp.isfinite(v) and wp.isfinite(densities[i])):
         wp.atomic_or(flags, 0, NON_FINITE)
         return
     wp.atomic_max(worst_speed, 0, s)
@@ -116,9 +118,11 @@ def keep_peak_speed(
     peak_speed[0] = wp.max(peak_speed[0], worst_speed[0])
 
 
-def launch_particle_checks(model, positions, velocities, count: int, speed_limit: float, speed_growth: float,
-                           time, neighbours, flags, worst_speed, fast_count, allowance=None, peak_speed=None):
-    """The guard's checks of ``count`` particles (``check_particles``: finite, inside the tank grown by h + dx, no
+def launch_particle_checks(model, positions, velocities, densities, count: int, speed_limit: float,
+                           speed_growth: float, time, neighbours, flags, worst_speed, fast_count, allowance=None,
+                           peak_speed=None):
+    """The guard's checks of ``count`` particles (``check_particles``: finite positions, velocities and densities,
+    inside the tank grown by h + dx, no
     faster than SPEED_CEILING_FACTOR times the speed limit at ``time``, and, where ``allowance`` is given, at most
     that many above the limit) and of the neighbour list's overflow (``neighbours``: a ``NeighbourList`` or None),
     OR-ed into ``flags``, with the largest speed into ``worst_speed`` and the count above the limit into
@@ -137,7 +141,7 @@ def launch_particle_checks(model, positions, velocities, count: int, speed_limit
         hi = wp.vec3(*[m.domain_upper[a] + (pad if a < m.dim else 1.0) for a in range(3)])
         box = (lo, hi)
     wp.launch(check_particles, dim=count, device=m.device,
-              inputs=[positions, velocities, float(speed_limit), float(speed_growth),
+              inputs=[positions, velocities, densities, float(speed_limit), float(speed_growth),
                       float(options.SPEED_CEILING_FACTOR), time, lo, hi, int(box is not None), flags, worst_speed,
                       fast_count])
     if allowance is not None:
@@ -275,7 +279,9 @@ def describe_failures(state, flags: int, limit: float, lower, upper, dim: int, a
     x = state.positions.numpy().astype(np.float64)
     v = state.velocities.numpy().astype(np.float64)
     ids = state.ids.numpy()
-    finite = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(v), axis=1)
+    n = len(x)  # the State's slots, of which the guard checked the first fluid_count (flows: their capacity)
+    finite = (np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(v), axis=1)
+              & np.isfinite(state.densities.numpy()[:n]))
     details, texts = {}, []
     if flags & NON_FINITE:
         bad = np.flatnonzero(~finite)

@@ -331,9 +331,10 @@ class DistributedSimulation(ClockReadings):
         ``Simulation.check_divergence``): every rank raises ``SimulationDiverged`` if one found a failure."""
         m = self.model
         s = self._states[0]
-        _guard.launch_particle_checks(m, s.positions, s.velocities, self.owned_count, self.speed_limit,
-                                      self.speed_growth, self.clock.time, getattr(self.solver, "neighbours", None),
-                                      self._flags, self._worst_speed, self._fast_count)
+        _guard.launch_particle_checks(m, s.positions, s.velocities, s.densities, self.owned_count,
+                                      self.speed_limit, self.speed_growth, self.clock.time,
+                                      getattr(self.solver, "neighbours", None), self._flags, self._worst_speed,
+                                      self._fast_count)
         # one collective: every rank's (flags, largest speed, clamp count, count above the speed limit)
         rows = self.comm.allgather((int(self._flags.numpy()[0]), float(self._worst_speed.numpy()[0]),
                                     int(self.solver.clamp_count.numpy()[0]), int(self._fast_count.numpy()[0])))

@@ -18,7 +18,8 @@ def make_drift(cfg):
     """``drift(x_n, displacement, carry, v, lower, upper, clamp_count) -> (x, carry, v)`` for ``cfg`` (a
     ``SolverConfig``): x_n + displacement + carry (m) rounded to float32 with what the rounding lost as the new carry,
     wrapped on the periodic axes, then clamped into [lower, upper] (m; compiled only with a tank), where the clamp
-    removes v's (m/s) component into the wall and the carry of a moved coordinate."""
+    removes v's (m/s) component into the wall and the carry of a moved coordinate; a non-finite x leaves the clamp on
+    a face with a NaN velocity, which the divergence guard names."""
     images = PeriodicImages.of(cfg)
 
     @wp.func(module="unique")
@@ -34,6 +35,8 @@ def make_drift(cfg):
                             no_velocity_into_wall(v[1], x[1], x_inside[1]),
                             no_velocity_into_wall(v[2], x[2], x_inside[2]))
             carry = carry_where_unmoved(carry, x, x_inside)
+            if not wp.isfinite(x):  # the clamp puts a NaN on a face: keep the neighbour scans' positions finite,
+                v_out = x - x  # and mark the particle non-finite for the divergence guard (NaN where x was)
             x = x_inside
         return x, carry, v_out
 

@@ -22,12 +22,11 @@ from ...launches import Split
 from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_particle, wall_neighbours
 from ...solver_config import SolverConfig
 from ...sph.compensated import add_scalar_with_carry
-from ...sph.time_step import criterion_magnitude
 from ...sph.state_equations import pressure_function
+from ...sph.time_step import criterion_magnitude
 from ...terms.base import TermContext, TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
 from ..integration import make_drift
-
 
 #: how the neighbour passes split over CPU threads (``warpsph.launches.Split``, by the argument names of the
 #: kernels below): the ``Neighbours`` first, the acceleration pass's two atomic maxima, the drift's clamp counter
@@ -385,6 +384,9 @@ def make_continuity_kernel(cfg: SolverConfig):
         density_carries_out[i] = rho_carry
         # x_{n+1} = x_n + dt v_{n+1}; v_{n+1} stays (the clamp's velocity fix comes at the next kick, see integrate)
         x, carry, v_kept = move(x_i, step * v_i, carries_in[i], v_i, domain_lower, domain_upper, clamp_count)
+        if wp.static(cfg.has_domain_clamp):
+            if not wp.isfinite(v_kept):  # the drift's mark of a position the clamp put back from NaN (make_drift):
+                densities_out[i] = v_kept[0] + v_kept[1] + v_kept[2]  # a NaN density, which the guard names
         positions_out[i] = x
         carries_out[i] = carry
 
