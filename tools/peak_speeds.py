@@ -30,17 +30,6 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def parse_pairs(pairs) -> dict:
-    out = {}
-    for text in pairs or ():
-        key, _, value = text.partition("=")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
-
-
 def neighbourhood(x: np.ndarray, v: np.ndarray, i: int, h: float, reference: float) -> dict:
     """Fluid particles within h of particle i (itself excluded): count, mean speed (m/s), count above 2x reference."""
     d = np.linalg.norm(x - x[i], axis=1)
@@ -65,14 +54,14 @@ def main(argv=None) -> int:
 
     import warp as wp
 
-    from warpsph.cli.arguments import load_scene_module
+    from warpsph.cli.arguments import load_scene_module, parse_assignments
     from warpsph.diagnostics.energies import energies
     from warpsph.diagnostics.guard import SPEED_LIMIT_FACTOR, speed_limit
 
     wp.config.quiet = True
     module = load_scene_module(pathlib.Path(args.scene))
-    numerics = {"clamp_policy": "count", **parse_pairs(args.numerics)}
-    sim = module.make_scene(**parse_pairs(args.set)).build(device=args.device, **numerics)
+    numerics = {"clamp_policy": "count", **parse_assignments(args.numerics, "--numerics")}
+    sim = module.make_scene(**parse_assignments(args.set, "--set")).build(device=args.device, **numerics)
     _, _, reference = speed_limit(sim.model, sim.state)
     sim.speed_limit = math.inf
     start_energy = energies(sim)["total"]

@@ -122,13 +122,12 @@ def launch_particle_checks(model, positions, velocities, densities, count: int, 
                            speed_growth: float, time, neighbours, flags, worst_speed, fast_count, allowance=None,
                            peak_speed=None):
     """The guard's checks of ``count`` particles (``check_particles``: finite positions, velocities and densities,
-    inside the tank grown by h + dx, no
-    faster than SPEED_CEILING_FACTOR times the speed limit at ``time``, and, where ``allowance`` is given, at most
-    that many above the limit) and of the neighbour list's overflow (``neighbours``: a ``NeighbourList`` or None),
-    OR-ed into ``flags``, with the largest speed into ``worst_speed`` and the count above the limit into
-    ``fast_count`` (all three zeroed here) and, if given, into the running maximum ``peak_speed`` (not zeroed). A
-    caller that passes no ``allowance`` compares ``fast_count`` itself (over all ranks). Returns the box checked
-    ((lower, upper) wp.vec3 in m, or None without a tank)."""
+    inside the tank grown by h + dx, no faster than SPEED_CEILING_FACTOR times the speed limit at ``time``, and,
+    where ``allowance`` is given, at most that many above the limit) and of the neighbour list's overflow
+    (``neighbours``: a ``NeighbourList`` or None), OR-ed into ``flags``, with the largest speed into ``worst_speed``
+    and the count above the limit into ``fast_count`` (all three zeroed here) and, if given, into the running maximum
+    ``peak_speed`` (not zeroed). A caller that passes no ``allowance`` compares ``fast_count`` itself (over all
+    ranks). Returns the box checked ((lower, upper) wp.vec3 in m, or None without a tank)."""
     m = model
     flags.zero_()
     worst_speed.zero_()
@@ -279,9 +278,8 @@ def describe_failures(state, flags: int, limit: float, lower, upper, dim: int, a
     x = state.positions.numpy().astype(np.float64)
     v = state.velocities.numpy().astype(np.float64)
     ids = state.ids.numpy()
-    n = len(x)  # the State's slots, of which the guard checked the first fluid_count (flows: their capacity)
     finite = (np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(v), axis=1)
-              & np.isfinite(state.densities.numpy()[:n]))
+              & np.isfinite(state.densities.numpy()))
     details, texts = {}, []
     if flags & NON_FINITE:
         bad = np.flatnonzero(~finite)

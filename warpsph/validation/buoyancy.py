@@ -133,7 +133,8 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     clock = Stopwatch()
     sim.advance_to(T_SETTLE)
     samples, steps = [], []
-    archimedes = RHO0 * G * float(np.prod(np.asarray(hi) - np.asarray(lo)))  # N (N/m in 2D)
+    volume = float(np.prod(np.asarray(hi) - np.asarray(lo)))  # m^dim
+    archimedes = RHO0 * G * volume  # N (N/m in 2D)
     window = AVERAGE_TIME
     while True:
         while sim.time < T_SETTLE + window:
@@ -150,7 +151,6 @@ def run_dim(dim: int, level: int, device=None, out_dir=None, numerics: dict | No
     steps = np.array(steps)  # s, each substep's dt
     weights = steps / steps.sum()  # each substep's share of the window's time
     force, viscous, torque, tank = (np.array([s[k] for s in samples]) for k in range(4))
-    volume = float(np.prod(np.asarray(hi) - np.asarray(lo)))  # m^dim
     masses = sim.state.masses.numpy().astype(np.float64)
     rho_f = float(masses.mean()) / spacing**dim  # kg/m^3, the fluid's mass per lattice cell
     f_y = float(weights @ force[:, 1])
