@@ -14,11 +14,11 @@ from warpsph.diagnostics import guard
 G = 9.81
 
 
-def dam_break(**numerics):
+def dam_break(device="cpu", **numerics):
     scene = ws.Scene(dim=2, spacing=0.01, gravity=(0.0, -G))
     scene.add_tank((0.0, 0.0), (0.3, 0.2))
     scene.add_fluid_block((0.0, 0.0), (0.1, 0.2))
-    return scene.build(device="cpu", **numerics)
+    return scene.build(device=device, **numerics)
 
 
 def _inject(sim, slot, position=None, velocity=None):
@@ -52,8 +52,8 @@ def test_a_nan_is_named_with_its_particle(where):
 
 
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
-def test_a_position_that_turns_nan_in_a_step_is_named_not_hidden_by_the_clamp(solver):
-    sim = dam_break(solver=solver)
+def test_a_position_that_turns_nan_in_a_step_is_named_not_hidden_by_the_clamp(device, solver):
+    sim = dam_break(device, solver=solver)
     pid = _inject(sim, 11, position=(0.05, math.nan, 0.0))
     sim.substep()  # the safety clamp puts the NaN on a face of the tank; the particle must still read as non-finite
     slot = int(np.flatnonzero(sim.state.ids.numpy() == pid)[0])
@@ -77,11 +77,11 @@ def test_a_speed_above_the_limit_is_named_and_one_below_it_passes():
     assert f"limit {limit:.3g} m/s" in str(error)
 
 
-def test_a_few_fast_particles_of_a_large_fluid_pass_but_more_or_one_above_the_ceiling_stop_it():
+def test_a_few_fast_particles_of_a_large_fluid_pass_but_more_or_one_above_the_ceiling_stop_it(device):
     scene = ws.Scene(dim=2, spacing=0.001, gravity=(0.0, -G))
     scene.add_tank((0.0, 0.0), (0.4, 0.25))
     scene.add_fluid_block((0.0, 0.0), (0.2, 0.1))
-    sim = scene.build(device="cpu")
+    sim = scene.build(device=device)
     allowance = ws.options.speed_allowance(sim.fluid_count)
     assert sim.fluid_count == 20000 and allowance == 2
     limit = sim.speed_limit
