@@ -72,13 +72,14 @@ def _array_bytes(*roots) -> int:
 @pytest.mark.parametrize("dim, solver, numerics", [(2, "wcsph", {}), (2, "dfsph", {}), (3, "wcsph", {}),
                                                    (3, "dfsph", {"neighbour_skin": 0.2}),
                                                    (2, "wcsph", {"neighbour_list": False})])
-def test_the_estimate_follows_the_allocated_arrays(dim, solver, numerics):
+def test_the_estimate_follows_the_allocated_arrays(device, dim, solver, numerics):
     """The estimate's array parts (all but Warp's hash grids, whose memory is not a wp.array) against the bytes of
-    every wp.array the Simulation holds after a step: within 10 %, so an array added per particle shows here."""
+    every wp.array the Simulation holds after a step: within 10 %, so an array added per particle shows here (on
+    CUDA the row build's segment counts too)."""
     scene = _scene(dim, 0.02 if dim == 3 else 0.005, obstacle=True)
-    sim = scene.build(device="cpu", solver=solver, **numerics)
+    sim = scene.build(device=device, solver=solver, **numerics)
     sim.advance(1e-4)  # the first reordering allocates its scratch
-    est = resources.estimate(scene, sim.model.numerics, "cpu")
+    est = resources.estimate(scene, sim.model.numerics, device)
     arrays = sum(v for k, v in est.device_parts.items() if not k.endswith("grid"))
     held = _array_bytes(sim, sim.solver, sim.model)
     assert abs(arrays - held) <= 0.1 * held, (arrays, held, est.device_parts)

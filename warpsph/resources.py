@@ -38,10 +38,12 @@ from .devices import resolve_device
 from .errors import SceneTooLarge
 from .flow.setup import fluid_capacity
 from .launches import split_ranges
+from .neighbours import neighbour_list
 from .neighbours.grid import MAX_CELLS
 from .neighbours.neighbour_list import default_capacity, skin_list_capacity
-from .solvers.dfsph.kernels import RESIDUAL_PARTS
+from .neighbours.row_build import rows_per_axis
 from .options import Numerics
+from .solvers.dfsph.kernels import RESIDUAL_PARTS
 
 #: the most particles (fluid plus wall) any scene may have: ids, indices and list entries are int32
 MAX_PARTICLE_INDEX = 2**31 - 1
@@ -216,6 +218,10 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
         if numerics.neighbour_skin:  # None (unresolved, no device): no skin list
             skin = skin_list_capacity(numerics.neighbour_capacity, ratio, numerics.neighbour_skin, dim)
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n
+        if not str(_device_name(device)).startswith("cpu") and n < neighbour_list.ROW_BUILD_BELOW:
+            rows = rows_per_axis(h * (1.0 + float(numerics.neighbour_skin or 0.0)), h)
+            segments = 3 ** len(scene.periodic) * rows ** (dim - 1)
+            dev[f"row build's segment counts ({segments} per particle)"] = 8 * segments * n
     if numerics.solver == "dfsph":
         dev["solver scratch"] = 32 * n + 40 * nb
         ranges = split_ranges(getattr(numerics, "cpu_threads", None) or 1, n)

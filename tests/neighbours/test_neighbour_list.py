@@ -24,6 +24,7 @@ from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
 from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
 from warpsph.neighbours.periodic import image_shifts
+from warpsph.neighbours.row_build import make_row_build_kernels, rows_per_axis, segment_count
 
 
 def channel(dim, dx=0.01):
@@ -264,12 +265,39 @@ def test_a_given_capacity_grows_the_verlet_lists_skin_list_too():
     assert default.skin_capacity == default_capacity(2.0 * 1.1, 3)
 
 
+def row_build_lists(sim, grid, radius, rows=None):
+    """The list of the pairs within ``radius`` (m) by the row build's two launches: entries, fluid and wall counts,
+    overflow, the build counter and the reference positions (numpy). ``rows`` (default ``rows_per_axis``) sets the
+    segments per axis: fewer leave the particles whose query has more rows to one thread each."""
+    nl = sim.solver.neighbours
+    device, cfg, n = sim.model.device, sim.model.config, sim.fluid_count
+    count, write = make_row_build_kernels(cfg)
+    rows = rows or rows_per_axis(radius, nl.support_radius)
+    rows_z = rows if cfg.dim == 3 else 1
+    images = segment_count(cfg, radius, nl.support_radius) // (rows_per_axis(radius, nl.support_radius)
+                                                              ** (cfg.dim - 1))
+    segments = wp.zeros((images * rows_z * rows, n), dtype=wp.vec2i, device=device)
+    out = [wp.zeros_like(nl.entries), wp.zeros_like(nl.fluid_counts), wp.zeros_like(nl.wall_counts),
+           wp.zeros(1, dtype=wp.int32, device=device)]
+    builds = wp.zeros(1, dtype=wp.int32, device=device)
+    reference = wp.zeros(n, dtype=wp.vec3, device=device)
+    gate = wp.ones(1, dtype=wp.float32, device=device)
+    grids = [grid.id, nl.sorted_positions, nl._boundary_grid, nl.sorted_boundary_positions, *nl.grid_dims]
+    h_squared = squared_radius_limit(radius)
+    wp.launch(count, dim=segments.shape[0] * n, device=device,
+              inputs=[*grids, radius, h_squared, nl.wall_cells, out[0], segments, rows_z, rows, n, gate, 0.0])
+    wp.launch(write, dim=segments.shape[0] * n, device=device,
+              inputs=[*grids, radius, h_squared, *out, segments, rows_z, rows, n, gate, 0.0, reference, builds])
+    return [a.numpy() for a in out] + [builds.numpy(), reference.numpy()]
+
+
 @pytest.mark.parametrize("case,capacity", [("dam_break_3d", None), ("channel_2d", None), ("channel_3d", None),
                                            ("dam_break_3d", 12)])
-def test_cell_build_writes_the_particle_build_lists(device, case, capacity):
-    """The CPU's build (one thread per grid cell, ``cell_build``) and the particle build give the same entries in every
-    slot, the same counts and the same overflow, off the lattice, across periodic faces, at the Verlet skin's radius
-    and with lists too short (capacity 12), on every device."""
+def test_cell_and_row_builds_write_the_particle_build_lists(device, case, capacity):
+    """The CPU's build (one thread per grid cell, ``cell_build``), the small scenes' build (one thread per row of a
+    particle's scan, ``row_build``) and the particle build give the same entries in every slot, the same counts and
+    the same overflow, off the lattice, across periodic faces, at the Verlet skin's radius, with lists too short
+    (capacity 12) and with too few segments (2 rows, so that one thread scans a query's rows), on every device."""
     kw = {"neighbour_list": True}
     if capacity:
         kw["neighbour_capacity"] = capacity
@@ -301,8 +329,11 @@ def test_cell_build_writes_the_particle_build_lists(device, case, capacity):
                               *nl.grid_dims, radius, squared_radius_limit(radius), nl.wall_cells, *out,
                               wp.ones(1, dtype=wp.float32, device=device), 0.0, reference, builds, 0])
             results.append([a.numpy() for a in out] + [builds.numpy(), reference.numpy()])
-        for got, expected in zip(results[1], results[0]):
-            np.testing.assert_array_equal(got, expected)
+        results.append(row_build_lists(sim, grid, radius))
+        results.append(row_build_lists(sim, grid, radius, rows=2))  # a query of 3 rows or more: one thread
+        for other in results[1:]:
+            for got, expected in zip(other, results[0]):
+                np.testing.assert_array_equal(got, expected)
         entries, fluid_counts, wall_counts, overflow = results[0][:4]
         assert fluid_counts.sum() > 0 and (wall_counts.sum() > 0 or case != "dam_break_3d")
         assert (overflow[0] > 0) == bool(capacity)
@@ -323,3 +354,24 @@ def test_squared_radius_limit_keeps_the_pairs_of_the_square_root_test(radius):
             around.append(t)
     for s in around:
         assert (s < limit) == (np.sqrt(s) < r), (s, limit)
+
+
+def test_small_scenes_build_their_lists_by_row_on_cuda(device, monkeypatch):
+    """Below ``ROW_BUILD_BELOW`` fluid particles CUDA builds the list by row (the CPU by cell), and the run then
+    repeats the particle build's run bit for bit: the same lists, positions and velocities after a few substeps."""
+    import warpsph.neighbours.neighbour_list as nlist
+
+    scene = dam_break_scene(600, "default")
+    runs = []
+    for below in (nlist.ROW_BUILD_BELOW, 0):
+        monkeypatch.setattr(nlist, "ROW_BUILD_BELOW", below)
+        sim = scene.build(device=device, neighbour_list=True)
+        by_row = sim.solver.neighbours._by_row is not None
+        assert by_row == (below > sim.fluid_count and wp.get_device(device).is_cuda)
+        for _ in range(5):
+            sim.substep()
+        nl = sim.solver.neighbours
+        runs.append([nl.entries.numpy(), nl.fluid_counts.numpy(), nl.wall_counts.numpy(),
+                     sim.state.positions.numpy(), sim.state.velocities.numpy()])
+    for got, expected in zip(*runs):
+        np.testing.assert_array_equal(got, expected)

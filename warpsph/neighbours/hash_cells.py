@@ -90,3 +90,45 @@ def query_cells(grid: wp.uint64, x_q: wp.vec3, h: float, nx: int, ny: int, nz: i
                     grid_query_end(y0, grid_cell_coord((x_q[1] + h) * inv), ny),
                     grid_query_end(z0, grid_cell_coord((x_q[2] + h) * inv), nz))
     return first, last
+
+
+@wp.func
+def scan_row(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, x0: int, span: int, pz: int,
+             y: int, x_q: wp.vec3, h_squared: float, skip: int, entries: wp.array2d(dtype=wp.int32), i: int,
+             counts: wp.vec2i, limit: int, from_back: int, images: int, s: int) -> wp.vec2i:
+    """One row of a list scan: the points of ``grid`` in cells x0 .. x0 + ``span`` (virtual coordinates) of row
+    (``pz``, y) within h of ``x_q`` (m; r^2 < ``h_squared``, sorted index ``skip`` left out), in the grid's order.
+    ``counts`` = (found, stored) so far; each point found is stored as entry point_id * images + s in slot ``stored``
+    (or K-1-stored ``from_back``) while stored < ``limit``; returns the counts updated (``limit`` 0: count only)."""
+    capacity = entries.shape[0]
+    found = counts[0]
+    n = counts[1]
+    px0 = wrap_cell(x0, nx)
+    row = (pz * ny + wrap_cell(y, ny)) * nx
+    for part in range(span + 1):
+        # one range [lo, hi) for the whole row when it does not wrap, else one per cell
+        lo = int(0)
+        hi = int(0)
+        if px0 + span < nx:
+            if part > 0:
+                break
+            r = row_range(grid, row, px0, px0 + span)
+            lo = r[0]
+            hi = r[1]
+        else:
+            cell = row + wrap_cell(x0 + part, nx)
+            lo = grid_cell_start(grid, cell)
+            hi = grid_cell_end(grid, cell)
+        for k in range(lo, hi):
+            if k != skip:
+                d = x_q - sorted_positions[k]
+                if wp.dot(d, d) < h_squared:
+                    if n < limit:
+                        e = wp.hash_grid_point_id(grid, k) * images + s
+                        if from_back != 0:
+                            entries[capacity - 1 - n, i] = e
+                        else:
+                            entries[n, i] = e
+                        n += 1
+                    found += 1
+    return wp.vec2i(found, n)

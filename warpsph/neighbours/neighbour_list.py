@@ -37,6 +37,7 @@ from ..launches import LaunchReplays, Split
 from .cell_build import make_cell_build_kernel
 from .hash_cells import grid_cell_end, grid_cell_start, near_walls, query_cells, row_range, wrap_cell
 from .periodic import PeriodicImages, image_count, image_shift
+from .row_build import make_row_build_kernels, rows_per_axis, segment_count
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
 #: fluid at rest density, fluid and wall together): room for 50 % compression or clustering
@@ -382,6 +383,10 @@ def _list_arrays(capacity: int, particle_count: int, device):
             wp.zeros(particle_count, dtype=wp.int32, device=device))
 
 
+#: fluid particles below which CUDA builds the list one row of a particle's scan per thread (``row_build``)
+#: instead of one particle per thread (docs/performance.md#neighbour-list-build-for-small-scenes)
+ROW_BUILD_BELOW = 40_000
+
 #: the largest int32 entry: an entry is the neighbour's index times 3^(periodic axes) plus its image
 MAX_ENTRY = 2**31 - 1
 
@@ -437,10 +442,18 @@ class NeighbourList:
             wp.launch(gather_sorted_positions, dim=model.boundary_count, device=device,
                       inputs=[self._boundary_grid, model.boundary_positions, self.sorted_boundary_positions])
         # the list pass: on the CPU one thread per grid cell (``cell_build``: each candidate loaded once for the
-        # particles of a cell), on CUDA one per particle (more threads, shorter loops); the lists are the same
+        # particles of a cell), on CUDA one per particle (more threads, shorter loops), or for small scenes one per
+        # row of a particle's scan (``row_build``, two launches); the lists are the same
         self._by_cell = wp.get_device(device).is_cpu
         self._kernel = make_cell_build_kernel(cfg) if self._by_cell else make_build_kernel(cfg)
         self._build_threads = int(np.prod(model.grid_dims)) if self._by_cell else None
+        self._by_row = None  # (count kernel, write kernel, rows along z, rows along y, segment counts (G, N))
+        if not self._by_cell and particle_count < ROW_BUILD_BELOW:
+            rows = rows_per_axis(self.support_radius + self.skin, self.support_radius)
+            rows_z = rows if cfg.dim == 3 else 1
+            segments = segment_count(cfg, self.support_radius + self.skin, self.support_radius)
+            self._by_row = (*make_row_build_kernels(cfg), rows_z, rows,
+                            wp.zeros((segments, particle_count), dtype=wp.vec2i, device=device))
         self._mark_walls = make_mark_listed_walls_kernel(cfg)
         list_radius = self.support_radius + self.skin
         self.wall_cells = wp.array(wall_cell_flags(model.boundary_positions.numpy() if cfg.has_boundary else
@@ -492,6 +505,8 @@ class NeighbourList:
         positions of a Verlet list)."""
         n = self.fluid_counts.size
         total = 4 * (self.capacity + 2) * n + 12 * n + 8
+        if self._by_row is not None:
+            total += self._by_row[4].size * 8
         if self.skin > 0.0:
             total += 4 * (self.skin_capacity + 2) * n + 12 * n + 4
         return total
@@ -504,14 +519,11 @@ class NeighbourList:
         # the forward left it (one list per StepScratch)
         launch = self._launches.launch
         launch(gather_sorted_positions, n, [fluid_grid, positions, self.sorted_positions], taped=False)
-        threads = self._build_threads or n  # cells or particles
         grids = [fluid_grid, self.sorted_positions, self._boundary_grid, self.sorted_boundary_positions,
                  *self.grid_dims]
         if self.skin <= 0.0:
-            launch(self._kernel, threads, [*grids, self.support_radius, self._squared_radius, self.wall_cells,
-                                           self.entries, self.fluid_counts, self.wall_counts, self.overflow,
-                                           self._always, 0.0, self._no_reference, self.builds, 0],
-                   taped=False, split=BUILD_SPLIT)
+            self._scan(grids, self.support_radius, self.entries, self.fluid_counts, self.wall_counts, self._always,
+                       self._no_reference)
             return
         self.rebuild.zero_()
         launch(flag_displaced, n, [positions, self.reference_positions, (0.5 * self.skin) ** 2, self.rebuild],
@@ -520,15 +532,31 @@ class NeighbourList:
         # return at the gate) unless a graph is being captured, which must hold the launch for the replays to come
         if not (self._host_flag is not None and not self._host_device.is_capturing
                 and self._host_flag[0] <= 0.0):
-            launch(self._kernel, threads, [*grids, self.support_radius + self.skin, self._squared_radius,
-                                           self.wall_cells, self.skin_entries, self.skin_fluid_counts,
-                                           self.skin_wall_counts, self.overflow, self.rebuild, 0.0,
-                                           self.reference_positions, self.builds, 0], taped=False, split=BUILD_SPLIT)
+            self._scan(grids, self.support_radius + self.skin, self.skin_entries, self.skin_fluid_counts,
+                       self.skin_wall_counts, self.rebuild, self.reference_positions)
         launch(self._filter, n, [fluid_grid, positions, self.boundary_positions, self._squared_support_radius,
                                  self.skin_entries, self.skin_fluid_counts, self.skin_wall_counts, self.entries,
                                  self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,
                split=FILTER_SPLIT)
 
+
+    def _scan(self, grids: list, radius: float, entries, fluid_counts, wall_counts, gate, reference) -> None:
+        """The list pass into ``entries`` and the counts, of the pairs within ``radius`` (m), if ``gate[0]`` > 0:
+        by cell (CPU), by row (small scenes on CUDA) or by particle."""
+        launch = self._launches.launch
+        n = self._count
+        if self._by_row is not None:
+            count, write, rows_z, rows, segments = self._by_row
+            threads = segments.shape[0] * n
+            launch(count, threads, [*grids, radius, self._squared_radius, self.wall_cells, entries, segments, rows_z,
+                                    rows, n, gate, 0.0], taped=False)
+            launch(write, threads, [*grids, radius, self._squared_radius, entries, fluid_counts, wall_counts,
+                                    self.overflow, segments, rows_z, rows, n, gate, 0.0, reference, self.builds],
+                   taped=False)
+            return
+        launch(self._kernel, self._build_threads or n, [*grids, radius, self._squared_radius, self.wall_cells,
+                                                         entries, fluid_counts, wall_counts, self.overflow, gate, 0.0,
+                                                         reference, self.builds, 0], taped=False, split=BUILD_SPLIT)
 
     def refresh_walls(self) -> None:
         """After the moving solids' update (``MovingWalls.update``): the wall positions in their rebuilt grid's
