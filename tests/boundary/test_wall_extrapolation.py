@@ -88,36 +88,6 @@ def test_gather_gives_the_scatters_wall_values(device, case):
     np.testing.assert_allclose(v_g, v_s, rtol=0.0, atol=1.0e-5 * speed)
 
 
-@pytest.mark.parametrize("case", ["wcsph-3d", "wcsph-periodic", "dfsph-2d"])
-def test_the_gather_over_the_lists_sorted_positions_is_the_grid_querys(device, case):
-    """With the neighbour list the gather scans the rows of the list's sorted positions instead of querying the grid:
-    the same points in the same order, so the same wall values (bit for bit on the CPU; on CUDA, whose fast math
-    may round a square root at r = h either way, to float32 rounding)."""
-    scene, numerics = CASES[case]()
-    sim = scene.build(device=device, **numerics)
-    sim.advance_to(0.02)
-    solver, m, state = sim.solver, sim.model, sim.state
-    solver.compute_density(state)
-    nb = m.boundary_count
-    results = []
-    for listed in (True, False):
-        cfg = dataclasses.replace(m.config, wall_gather=True, neighbour_list=listed)
-        pressures = wp.zeros(nb, dtype=wp.float32, device=m.device)
-        velocities = wp.zeros(nb, dtype=wp.vec3, device=m.device)
-        WallExtrapolation(cfg, nb, m.device).launch(solver.search.loop_args, solver.neighbours, state.positions,
-                                                    state.densities, state.pressures, state.velocities,
-                                                    m.coefficients.gravity, None, pressures, velocities)
-        results.append((pressures.numpy(), velocities.numpy()))
-    (p_list, v_list), (p_grid, v_grid) = results
-    assert np.abs(v_grid).max() > 0.0 and (p_grid.max() > 100.0 or case.endswith("periodic"))  # Pa: real values
-    if wp.get_device(device).is_cpu:
-        np.testing.assert_array_equal(p_list, p_grid)
-        np.testing.assert_array_equal(v_list, v_grid)
-    else:
-        np.testing.assert_allclose(p_list, p_grid, rtol=0.0, atol=1.0e-6 * p_grid.max())
-        np.testing.assert_allclose(v_list, v_grid, rtol=0.0, atol=1.0e-6 * np.abs(v_grid).max())
-
-
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_runs_repeat_bitwise(device, solver):
     """The same run twice on one device gives the same bits (with the device's default wall sums: the gather on

@@ -34,7 +34,7 @@ import functools
 import warp as wp
 
 from ..launches import LaunchReplays, Split, recording_tape
-from ..neighbours.engine import LoopForm, Neighbours, fluid_around, thread_index, thread_particle, wall_neighbours
+from ..neighbours.engine import LoopForm, Neighbours, points_around, thread_index, thread_particle, wall_neighbours
 from ..neighbours.periodic import PeriodicImages
 from ..solver_config import SolverConfig
 
@@ -203,7 +203,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
             sums.velocity_sum += w * ctx.velocities[f]
         return sums
 
-    fluid_sum = fluid_around(form, gather_pair)
+    fluid_around = points_around(form, gather_pair)
 
     @cfg.pass_kernel()
     def wall_gather(
@@ -242,7 +242,7 @@ def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
         sums.weight = 0.0
         sums.pressure_sum = 0.0
         sums.velocity_sum = wp.vec3(0.0)
-        sums = fluid_sum(nb, positions, nb.wall_positions[k], sums, ctx)
+        sums = fluid_around(nb.fluid_grid, positions, nb.wall_positions[k], nb.h, sums, ctx)
         weight = sums.weight
         p_k = float(0.0)
         v_k = wp.vec3(0.0)

@@ -26,10 +26,8 @@ gives the same bits in either form.
 Three loops:
 - ``fluid_neighbours``: fluid particle i's fluid neighbours;
 - ``wall_neighbours``: fluid particle i's wall (boundary) particles;
-- ``points_around``: the particles of a hash grid around any point x (a pressure probe, a surface sample), grid
-  queries at the images x - s;
-- ``fluid_around``: the fluid particles of the step's grid around a point (a wall particle gathering from the
-  fluid), read from the list's sorted positions where there is a list.
+- ``points_around``: the particles of a hash grid around any point x (a wall particle gathering from the fluid, a
+  pressure probe), grid queries at the images x - s.
 """
 
 from __future__ import annotations
@@ -40,7 +38,6 @@ from typing import Any
 
 import warp as wp
 
-from .hash_cells import query_cells, row_part, wrap_cell
 from .neighbour_list import entry_functions, squared_radius_limit
 from .periodic import PeriodicImages, image_count
 
@@ -61,9 +58,6 @@ class Neighbours:
             r < h (and the same as the list's) without a square root for the candidates beyond h
         first: int, the launch's first thread: thread ``wp.tid()`` works on thread index ``first + wp.tid()`` (0
             but in the ranges of a launch split over CPU threads, ``warpsph.launches.Split``)
-        sorted_positions: wp.array(vec3, (N,)), m: the fluid positions in the fluid grid's cell order (the list's
-            copy, rewritten by every list build), or empty without a list
-        nx, ny, nz: int, cells per axis of the grids
     """
 
     fluid_grid: wp.uint64
@@ -75,10 +69,6 @@ class Neighbours:
     h: float
     h_squared: float
     first: int
-    sorted_positions: wp.array(dtype=wp.vec3)
-    nx: int
-    ny: int
-    nz: int
 
 
 @dataclass(frozen=True)
@@ -119,13 +109,10 @@ def make_neighbours(fluid_grid, model, neighbour_list=None) -> Neighbours:
         nb.entries = neighbour_list.entries
         nb.fluid_counts = neighbour_list.fluid_counts
         nb.wall_counts = neighbour_list.wall_counts
-        nb.sorted_positions = neighbour_list.sorted_positions
     else:
         nb.entries = wp.zeros((0, 0), dtype=wp.int32, device=device)
         nb.fluid_counts = wp.zeros(0, dtype=wp.int32, device=device)
         nb.wall_counts = nb.fluid_counts
-        nb.sorted_positions = wp.zeros(0, dtype=wp.vec3, device=device)
-    nb.nx, nb.ny, nb.nz = (int(d) for d in model.grid_dims)
     nb.h = float(model.support_radius)
     nb.h_squared = squared_radius_limit(model.support_radius)
     nb.first = 0
@@ -264,43 +251,3 @@ def points_around(form: LoopForm, pair):
         return acc
 
     return for_each_point_around
-
-
-def fluid_around(form: LoopForm, pair):
-    """``loop(nb: Neighbours, positions: array(vec3), x: vec3, acc, ctx) -> acc``: ``points_around`` on the step's
-    fluid grid ``nb.fluid_grid`` (built on ``positions``, m) and radius ``nb.h``, for a wall particle gathering from
-    the fluid. With the neighbour list it scans the rows of the list's sorted positions instead of querying the
-    grid: the same points in the same order (``warpsph.neighbours.hash_cells``), one load per candidate from a
-    contiguous range and a squared-distance test (r^2 < ``nb.h_squared``: the same pairs as r < h with IEEE square
-    roots), without the query's per-candidate lookups."""
-    if not form.listed:
-        grid_loop = points_around(form, pair)
-
-        @wp.func(module="unique")
-        def query_fluid_around(nb: Neighbours, positions: wp.array(dtype=wp.vec3), x: wp.vec3, acc: Any, ctx: Any):
-            return grid_loop(nb.fluid_grid, positions, x, nb.h, acc, ctx)
-
-        return query_fluid_around
-    images = PeriodicImages.of(form)
-
-    @wp.func(module="unique")
-    def scan_fluid_around(nb: Neighbours, positions: wp.array(dtype=wp.vec3), x: wp.vec3, acc: Any, ctx: Any):
-        grid = nb.fluid_grid
-        for s in range(image_count(wp.static(images.count))):
-            x_q = wp.static(images.query)(x, s, -1.0)
-            if wp.static(images.reaches)(x_q, s, nb.h):
-                first, last = query_cells(grid, x_q, nb.h, nb.nx, nb.ny, nb.nz)
-                span = last[0] - first[0]
-                for z in range(first[2], last[2] + 1):
-                    pz = wrap_cell(z, nb.nz)
-                    for y in range(first[1], last[1] + 1):
-                        row = (pz * nb.ny + wrap_cell(y, nb.ny)) * nb.nx
-                        for part in range(span + 1):
-                            cells = row_part(grid, row, first[0], span, part, nb.nx)
-                            for k in range(cells[0], cells[1]):
-                                x_xf = x_q - nb.sorted_positions[k]  # x - x_f, the point's image where s != 0
-                                if wp.dot(x_xf, x_xf) < nb.h_squared:
-                                    acc = pair(acc, ctx, wp.hash_grid_point_id(grid, k), x_xf, wp.length(x_xf), -1)
-        return acc
-
-    return scan_fluid_around

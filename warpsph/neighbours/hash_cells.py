@@ -93,20 +93,6 @@ def query_cells(grid: wp.uint64, x_q: wp.vec3, h: float, nx: int, ny: int, nz: i
 
 
 @wp.func
-def row_part(grid: wp.uint64, row: int, x0: int, span: int, part: int, nx: int) -> wp.vec2i:
-    """[lo, hi) in the grid's sorted order of part ``part`` (0 .. ``span``) of a scan's row: the whole row's
-    cells x0 .. x0 + span (virtual coordinates) as one range in part 0 where the row does not wrap around the grid
-    (the other parts empty), else cell x0 + part alone. ``row``: the row's first cell, (z ny + y) nx."""
-    px0 = wrap_cell(x0, nx)
-    if px0 + span < nx:
-        if part > 0:
-            return wp.vec2i(0, 0)
-        return row_range(grid, row, px0, px0 + span)
-    cell = row + wrap_cell(x0 + part, nx)
-    return wp.vec2i(grid_cell_start(grid, cell), grid_cell_end(grid, cell))
-
-
-@wp.func
 def scan_row(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int, ny: int, x0: int, span: int, pz: int,
              y: int, x_q: wp.vec3, h_squared: float, skip: int, entries: wp.array2d(dtype=wp.int32), i: int,
              counts: wp.vec2i, limit: int, from_back: int, images: int, s: int) -> wp.vec2i:
@@ -117,10 +103,23 @@ def scan_row(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: int
     capacity = entries.shape[0]
     found = counts[0]
     n = counts[1]
+    px0 = wrap_cell(x0, nx)
     row = (pz * ny + wrap_cell(y, ny)) * nx
     for part in range(span + 1):
-        r = row_part(grid, row, x0, span, part, nx)
-        for k in range(r[0], r[1]):
+        # one range [lo, hi) for the whole row when it does not wrap, else one per cell
+        lo = int(0)
+        hi = int(0)
+        if px0 + span < nx:
+            if part > 0:
+                break
+            r = row_range(grid, row, px0, px0 + span)
+            lo = r[0]
+            hi = r[1]
+        else:
+            cell = row + wrap_cell(x0 + part, nx)
+            lo = grid_cell_start(grid, cell)
+            hi = grid_cell_end(grid, cell)
+        for k in range(lo, hi):
             if k != skip:
                 d = x_q - sorted_positions[k]
                 if wp.dot(d, d) < h_squared:

@@ -83,7 +83,9 @@ def scan_grid(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx: in
     entry is point_id * images + s, in slot ``stored`` (counting up) or K-1-stored (``from_back``) while stored +
     other < K, ``other`` the entries the other kind has stored. ``counts`` = (found, stored) so far; returns them
     updated. Stored entries are always a dense run from their end of the list, the two kinds never overlap, and
-    stored == found unless the list is full."""
+    stored == found unless the list is full. The rows are scanned here rather than by ``hash_cells.scan_row``, which
+    the row build shares: called per row it made this, the hottest pass at 1e6, 1 % slower on an H100
+    (docs/performance.md#neighbour-list-build-for-small-scenes)."""
     capacity = entries.shape[0]
     first, last = query_cells(grid, x_q, h, nx, ny, nz)
     x0 = first[0]
