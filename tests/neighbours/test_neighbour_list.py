@@ -24,7 +24,7 @@ from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
 from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
 from warpsph.neighbours.periodic import image_shifts
-from warpsph.neighbours.row_build import RowBuild
+from warpsph.neighbours.row_build import make_row_build_kernels, rows_per_axis, segment_count
 
 
 def channel(dim, dx=0.01):
@@ -265,25 +265,29 @@ def test_a_given_capacity_grows_the_verlet_lists_skin_list_too():
     assert default.skin_capacity == default_capacity(2.0 * 1.1, 3)
 
 
-def row_build_lists(sim, grid, radius, rows=None, slots=None):
+def row_build_lists(sim, grid, radius, rows=None):
     """The list of the pairs within ``radius`` (m) by the row build's two launches: entries, fluid and wall counts,
     overflow, the build counter and the reference positions (numpy). ``rows`` (default ``rows_per_axis``) sets the
-    segments per axis: fewer leave the particles whose query has more rows to one thread each; ``slots`` the entries
-    a segment keeps (fewer than its neighbours: the write scans the row again)."""
+    segments per axis: fewer leave the particles whose query has more rows to one thread each."""
     nl = sim.solver.neighbours
     device, cfg, n = sim.model.device, sim.model.config, sim.fluid_count
-    rows_build = RowBuild(cfg, n, radius, nl.support_radius, device, rows=rows, slots=slots)
+    count, write = make_row_build_kernels(cfg)
+    rows = rows or rows_per_axis(radius, nl.support_radius)
+    rows_z = rows if cfg.dim == 3 else 1
+    images = segment_count(cfg, radius, nl.support_radius) // (rows_per_axis(radius, nl.support_radius)
+                                                              ** (cfg.dim - 1))
+    segments = wp.zeros((images * rows_z * rows, n), dtype=wp.vec2i, device=device)
     out = [wp.zeros_like(nl.entries), wp.zeros_like(nl.fluid_counts), wp.zeros_like(nl.wall_counts),
            wp.zeros(1, dtype=wp.int32, device=device)]
     builds = wp.zeros(1, dtype=wp.int32, device=device)
     reference = wp.zeros(n, dtype=wp.vec3, device=device)
-
-    def launch(kernel, threads, inputs, taped):
-        wp.launch(kernel, dim=threads, device=device, inputs=inputs)
-
-    rows_build.launch(launch, [grid.id, nl.sorted_positions, nl._boundary_grid, nl.sorted_boundary_positions,
-                               *nl.grid_dims], radius, squared_radius_limit(radius), nl.wall_cells, *out,
-                      wp.ones(1, dtype=wp.float32, device=device), reference, builds, n)
+    gate = wp.ones(1, dtype=wp.float32, device=device)
+    grids = [grid.id, nl.sorted_positions, nl._boundary_grid, nl.sorted_boundary_positions, *nl.grid_dims]
+    h_squared = squared_radius_limit(radius)
+    wp.launch(count, dim=segments.shape[0] * n, device=device,
+              inputs=[*grids, radius, h_squared, nl.wall_cells, out[0], segments, rows_z, rows, n, gate, 0.0])
+    wp.launch(write, dim=segments.shape[0] * n, device=device,
+              inputs=[*grids, radius, h_squared, *out, segments, rows_z, rows, n, gate, 0.0, reference, builds])
     return [a.numpy() for a in out] + [builds.numpy(), reference.numpy()]
 
 
@@ -293,8 +297,7 @@ def test_cell_and_row_builds_write_the_particle_build_lists(device, case, capaci
     """The CPU's build (one thread per grid cell, ``cell_build``), the small scenes' build (one thread per row of a
     particle's scan, ``row_build``) and the particle build give the same entries in every slot, the same counts and
     the same overflow, off the lattice, across periodic faces, at the Verlet skin's radius, with lists too short
-    (capacity 12), with too few segments (2 rows, so that one thread scans a query's rows) and with too few kept
-    entries per segment (3 or none, so that the write scans rows again), on every device."""
+    (capacity 12) and with too few segments (2 rows, so that one thread scans a query's rows), on every device."""
     kw = {"neighbour_list": True}
     if capacity:
         kw["neighbour_capacity"] = capacity
@@ -328,8 +331,6 @@ def test_cell_and_row_builds_write_the_particle_build_lists(device, case, capaci
             results.append([a.numpy() for a in out] + [builds.numpy(), reference.numpy()])
         results.append(row_build_lists(sim, grid, radius))
         results.append(row_build_lists(sim, grid, radius, rows=2))  # a query of 3 rows or more: one thread
-        results.append(row_build_lists(sim, grid, radius, slots=3))  # rows with more neighbours: scanned again
-        results.append(row_build_lists(sim, grid, radius, slots=0))  # every row scanned again
         for other in results[1:]:
             for got, expected in zip(other, results[0]):
                 np.testing.assert_array_equal(got, expected)
