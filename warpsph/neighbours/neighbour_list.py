@@ -541,7 +541,6 @@ class NeighbourList:
                                  self.fluid_counts, self.wall_counts, self.overflow, 0], taped=False,
                split=FILTER_SPLIT)
 
-
     def _scan(self, grids: list, radius: float, entries, fluid_counts, wall_counts, gate, reference) -> None:
         """The list pass into ``entries`` and the counts, of the pairs within ``radius`` (m), if ``gate[0]`` > 0:
         by cell (CPU), by row (small scenes on CUDA) or by particle."""
