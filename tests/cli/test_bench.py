@@ -56,6 +56,23 @@ def test_bench_advances_the_flow_before_timing(tmp_path):
     assert row["timed_from_s"] >= 0.02
 
 
+def test_bench_names_and_sets_the_list_build(tmp_path, monkeypatch):
+    """--list-build both measures each row by particle and by row on CUDA (the CPU builds by cell either way), says
+    which build ran, and leaves the library's threshold as it was."""
+    from warpsph.neighbours import neighbour_list
+
+    monkeypatch.setattr(neighbour_list, "ROW_BUILD_BELOW", 12345)
+    rc = main(["bench", "--device", "cpu", "--n", "300", "--repeats", "1", "--warmup", "1", "--variants", "2d",
+               "--support-ratios", "default", "--no-example", "--list-build", "both", "--out", str(tmp_path)])
+    assert rc == 0 and neighbour_list.ROW_BUILD_BELOW == 12345
+    rows = json.loads((tmp_path / "bench_cpu.json").read_text())["rows"]
+    assert [r["list_build"] for r in rows] == ["cell", "cell"]
+    with benchmark.row_build_below(0):
+        assert neighbour_list.ROW_BUILD_BELOW == 0
+    with benchmark.row_build_below(None):
+        assert neighbour_list.ROW_BUILD_BELOW == 12345
+
+
 def test_bench_rejects_bad_options(capsys):
     assert main(["bench", "--device", "cpu", "--variants", "wavy"]) == 2
     assert main(["bench", "--device", "cpu", "--support-ratios", "9"]) == 2

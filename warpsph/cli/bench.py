@@ -21,6 +21,7 @@ without a memory pool) the sum of the ``nbytes`` of the simulation's ``wp.array`
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import gc
 import json
@@ -36,6 +37,7 @@ import warp as wp
 
 from ..diagnostics.neighbourhood import neighbour_counts
 from ..launches import recording_launches
+from ..neighbours import neighbour_list
 from ..options import DEFAULT_SUPPORT_RATIO
 from ..scene import Scene
 from .arguments import check_device, parse_assignments
@@ -333,6 +335,7 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
                              f"skin {m.numerics.neighbour_skin:g}" if m.numerics.neighbour_skin > 0 else "on")
     if s.neighbours is not None:
         row["neighbour_list_bytes_per_fluid_particle"] = s.neighbours.nbytes / sim.fluid_count
+        row["list_build"] = s.neighbours.build_form
     row.update({"dim": m.dim, "fluid": sim.fluid_count, "walls": m.boundary_count,
                 "support_ratio": m.support_radius / m.spacing, "spacing_m": m.spacing,
                 "grid_dims": "x".join(str(d) for d in m.grid_dims)})
@@ -418,7 +421,8 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
 
 
 # ---- output -----------------------------------------------------------------------------------------------------
-COLUMNS = [("variant", "variant", "{}"), ("neighbour_list", "list", "{}"), ("fluid", "fluid", "{}"), ("walls", "walls", "{}"),
+COLUMNS = [("variant", "variant", "{}"), ("neighbour_list", "list", "{}"), ("list_build", "build", "{}"),
+           ("fluid", "fluid", "{}"), ("walls", "walls", "{}"),
            ("support_ratio", "h/dx", "{:.2f}"), ("substep_median_ms", "substep ms", "{:.3f}"),
            ("substep_mean_ms", "mean ms", "{:.3f}"),
            ("particle_steps_per_s", "part-steps/s", "{:.3e}"), ("graph_substep_median_ms", "graph ms", "{:.3f}"),
@@ -483,9 +487,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--numerics", action="extend", nargs="+", default=[], metavar="NAME=VALUE",
                    help="extra Scene.build keywords for every run (see warpsph.Numerics)")
     p.add_argument("--neighbour-list", default="default", choices=("default", "off", "on", "both"),
-                   help="Numerics.neighbour_list for every row: default (Numerics' choice: on), off (grid queries in every pass), on (one per-step neighbour list), or "
-                        "both (each row twice, list off then on); a Verlet skin comes "
-                        "with --numerics neighbour_skin=0.1 (list rows only)")
+                   help="Numerics.neighbour_list for every row: default (Numerics' choice: on), off (grid queries "
+                        "in every pass), on (one per-step neighbour list), or both (each row twice, list off then "
+                        "on); a Verlet skin comes with --numerics neighbour_skin=0.1 (list rows only)")
+    p.add_argument("--list-build", default="default", choices=("default", "particle", "row", "both"),
+                   help="CUDA's neighbour-list build for every row: default (by row below "
+                        "neighbour_list.ROW_BUILD_BELOW fluid particles, else by particle), particle, row, or both "
+                        "(each row twice, by particle then by row); the CPU builds by cell whatever is given")
     p.add_argument("--no-example", action="store_true", help="do not time Warp's example")
     p.add_argument("--kernels", action="store_true",
                    help="also time every kernel of a substep (CUDA: device events per kernel; CPU: host time per "
@@ -541,6 +549,8 @@ def run(args) -> int:
                          "not both")
     # "default": Numerics' own choice (None: on)
     list_settings = {"default": [None], "off": [False], "on": [True], "both": [False, True]}[args.neighbour_list]
+    # ROW_BUILD_BELOW for each measurement: None keeps the library's threshold
+    build_settings = {"default": [None], "particle": [0], "row": [2**31 - 1], "both": [0, 2**31 - 1]}[args.list_build]
     example = None if args.no_example else load_warp_example()
     rows = []
     for variant in variants:
@@ -558,13 +568,15 @@ def run(args) -> int:
                         kw = {**numerics, "neighbour_list": listed}
                         if not listed:
                             kw.pop("neighbour_skin", None)  # a skin belongs to the list's row only
-                    row = measure(n, variant, ratio, dev, repeats, args.warmup, example, kw, graph=args.graph,
-                                  kernels=args.kernels, advance=args.advance)
-                    row["support_ratio_requested"] = "default" if ratio is None else ratio
-                    rows.append(row)
-                    print(format_table([row]).splitlines()[-1], flush=True)
-                    if "kernels" in row:
-                        print(format_kernel_table(row["kernels"]), flush=True)
+                    for below in build_settings:
+                        with row_build_below(below):
+                            row = measure(n, variant, ratio, dev, repeats, args.warmup, example, kw,
+                                          graph=args.graph, kernels=args.kernels, advance=args.advance)
+                        row["support_ratio_requested"] = "default" if ratio is None else ratio
+                        rows.append(row)
+                        print(format_table([row]).splitlines()[-1], flush=True)
+                        if "kernels" in row:
+                            print(format_kernel_table(row["kernels"]), flush=True)
     meta = {"device": str(dev), "device_name": getattr(dev, "name", str(dev)), "warp": wp.__version__,
             "python": platform.python_version(), "repeats": repeats, "warmup": args.warmup, "numerics": numerics,
             "timing": "CUDA events, median of repeats" if dev.is_cuda else "synchronised host clock, median",
@@ -575,6 +587,19 @@ def run(args) -> int:
     print(format_table(rows))
     print(f"results: {jpath} {cpath}")
     return 0
+
+
+@contextlib.contextmanager
+def row_build_below(particles):
+    """``warpsph.neighbours.neighbour_list.ROW_BUILD_BELOW`` set to ``particles`` (fluid particles; None: left as it
+    is) while the block builds its simulation, then restored."""
+    saved = neighbour_list.ROW_BUILD_BELOW
+    if particles is not None:
+        neighbour_list.ROW_BUILD_BELOW = int(particles)
+    try:
+        yield
+    finally:
+        neighbour_list.ROW_BUILD_BELOW = saved
 
 
 def main(argv=None) -> int:

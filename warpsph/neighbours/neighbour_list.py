@@ -490,6 +490,11 @@ class NeighbourList:
         self._launches = LaunchReplays(device, threads=getattr(model.numerics, "cpu_threads", None) or 1)
         self._count = particle_count  # the fluid particles of the last build (fewer than N under emitters or sinks)
 
+    @property
+    def build_form(self) -> str:
+        """How the list pass runs: "cell" (the CPU), "row" (small scenes on CUDA) or "particle"."""
+        return "cell" if self._by_cell else "row" if self._by_row is not None else "particle"
+
     def carried_arrays(self) -> dict:
         """What a Verlet list carries from one step to the next (name -> wp.array): the skin list, the reference
         positions (vec3, (N,), m) it was built at and the build counter; empty without a skin (that list is rebuilt
