@@ -41,7 +41,7 @@ from .launches import split_ranges
 from .neighbours import neighbour_list
 from .neighbours.grid import MAX_CELLS
 from .neighbours.neighbour_list import default_capacity, skin_list_capacity
-from .neighbours.row_build import rows_per_axis
+from .neighbours.row_build import rows_per_axis, segment_layout
 from .options import Numerics
 from .solvers.dfsph.kernels import RESIDUAL_PARTS
 
@@ -220,7 +220,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n
         if not str(_device_name(device)).startswith("cpu") and n < neighbour_list.ROW_BUILD_BELOW:
             rows = rows_per_axis(h * (1.0 + float(numerics.neighbour_skin or 0.0)), h)
-            segments = 3 ** len(scene.periodic) * rows ** (dim - 1)
+            segments = segment_layout(len(scene.periodic), dim, rows)[1]
             dev[f"row build's segment counts ({segments} per particle)"] = 8 * segments * n
     if numerics.solver == "dfsph":
         dev["solver scratch"] = 32 * n + 40 * nb

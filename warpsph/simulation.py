@@ -458,8 +458,7 @@ class Simulation(ClockReadings):
         neighbours = getattr(self.solver, "neighbours", None)  # the per-step neighbour list (Numerics.neighbour_list)
         box = _guard.launch_particle_checks(m, self.state.positions, self.state.velocities, self.state.densities,
                                             self.fluid_count, self.speed_limit, self.speed_growth, self.clock.time,
-                                            neighbours,
-                                            self._guard_flags, self._guard_speed, self._guard_fast,
+                                            neighbours, self._guard_flags, self._guard_speed, self._guard_fast,
                                             speed_allowance(self.fluid_count), self._guard_peak)
         if m.numerics.clamp_policy == "diverge":
             wp.launch(_guard.check_clamps, dim=1, device=m.device,

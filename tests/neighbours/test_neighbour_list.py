@@ -24,7 +24,7 @@ from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
 from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
 from warpsph.neighbours.periodic import image_shifts
-from warpsph.neighbours.row_build import make_row_build_kernels, rows_per_axis, segment_count
+from warpsph.neighbours.row_build import make_row_build_kernels, rows_per_axis, segment_layout
 
 
 def channel(dim, dx=0.01):
@@ -273,10 +273,8 @@ def row_build_lists(sim, grid, radius, rows=None):
     device, cfg, n = sim.model.device, sim.model.config, sim.fluid_count
     count, write = make_row_build_kernels(cfg)
     rows = rows or rows_per_axis(radius, nl.support_radius)
-    rows_z = rows if cfg.dim == 3 else 1
-    images = segment_count(cfg, radius, nl.support_radius) // (rows_per_axis(radius, nl.support_radius)
-                                                              ** (cfg.dim - 1))
-    segments = wp.zeros((images * rows_z * rows, n), dtype=wp.vec2i, device=device)
+    rows_z, count_of_segments = segment_layout(len(cfg.periodic_axes), cfg.dim, rows)
+    segments = wp.zeros((count_of_segments, n), dtype=wp.vec2i, device=device)
     out = [wp.zeros_like(nl.entries), wp.zeros_like(nl.fluid_counts), wp.zeros_like(nl.wall_counts),
            wp.zeros(1, dtype=wp.int32, device=device)]
     builds = wp.zeros(1, dtype=wp.int32, device=device)

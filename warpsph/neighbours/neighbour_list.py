@@ -37,7 +37,7 @@ from ..launches import LaunchReplays, Split
 from .cell_build import make_cell_build_kernel
 from .hash_cells import grid_cell_end, grid_cell_start, near_walls, query_cells, row_range, wrap_cell
 from .periodic import PeriodicImages, image_count, image_shift
-from .row_build import make_row_build_kernels, rows_per_axis, segment_count
+from .row_build import make_row_build_kernels, rows_per_axis, segment_layout
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
 #: fluid at rest density, fluid and wall together): room for 50 % compression or clustering
@@ -452,8 +452,7 @@ class NeighbourList:
         self._by_row = None  # (count kernel, write kernel, rows along z, rows along y, segment counts (G, N))
         if not self._by_cell and particle_count < ROW_BUILD_BELOW:
             rows = rows_per_axis(self.support_radius + self.skin, self.support_radius)
-            rows_z = rows if cfg.dim == 3 else 1
-            segments = segment_count(cfg, self.support_radius + self.skin, self.support_radius)
+            rows_z, segments = segment_layout(len(cfg.periodic_axes), cfg.dim, rows)
             self._by_row = (*make_row_build_kernels(cfg), rows_z, rows,
                             wp.zeros((segments, particle_count), dtype=wp.vec2i, device=device))
         self._mark_walls = make_mark_listed_walls_kernel(cfg)

@@ -33,10 +33,11 @@ def rows_per_axis(radius: float, cell_width: float) -> int:
     return int(math.ceil(2.0 * radius / cell_width - 1e-6)) + 1
 
 
-def segment_count(cfg, radius: float, cell_width: float) -> int:
-    """Segments per particle: query images x rows along z (1 in 2D) x rows along y."""
-    rows = rows_per_axis(radius, cell_width)
-    return PeriodicImages.of(cfg).count * rows * (rows if cfg.dim == 3 else 1)
+def segment_layout(periodic_axis_count: int, dim: int, rows: int) -> tuple[int, int]:
+    """(rows along z, segments per particle) for ``rows`` rows along y: query images (3 per periodic axis) x rows
+    along z (1 in 2D) x rows along y."""
+    rows_z = rows if dim == 3 else 1
+    return rows_z, 3 ** int(periodic_axis_count) * rows_z * rows
 
 
 @wp.func
