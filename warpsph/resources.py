@@ -41,7 +41,7 @@ from .launches import split_ranges
 from .neighbours import neighbour_list
 from .neighbours.grid import MAX_CELLS
 from .neighbours.neighbour_list import default_capacity, skin_list_capacity
-from .neighbours.row_build import rows_per_axis, segment_layout
+from .neighbours.row_build import RowBuild, rows_per_axis, segment_layout
 from .options import Numerics
 from .solvers.dfsph.kernels import RESIDUAL_PARTS
 
@@ -221,7 +221,8 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
         if not str(_device_name(device)).startswith("cpu") and n < neighbour_list.ROW_BUILD_BELOW:
             rows = rows_per_axis(h * (1.0 + float(numerics.neighbour_skin or 0.0)), h)
             segments = segment_layout(len(scene.periodic), dim, rows)[1]
-            dev[f"row build's segment counts ({segments} per particle)"] = 8 * segments * n
+            dev[f"row build's scratch ({segments} segments per particle)"] = (
+                RowBuild.bytes_per_particle(segments, bool(nb)) * n)
     if numerics.solver == "dfsph":
         dev["solver scratch"] = 32 * n + 40 * nb
         ranges = split_ranges(getattr(numerics, "cpu_threads", None) or 1, n)

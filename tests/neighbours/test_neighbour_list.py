@@ -24,7 +24,7 @@ from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
 from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
 from warpsph.neighbours.periodic import image_shifts
-from warpsph.neighbours.row_build import make_row_build_kernels, rows_per_axis, segment_layout
+from warpsph.neighbours.row_build import RowBuild
 
 
 def channel(dim, dx=0.01):
@@ -265,27 +265,25 @@ def test_a_given_capacity_grows_the_verlet_lists_skin_list_too():
     assert default.skin_capacity == default_capacity(2.0 * 1.1, 3)
 
 
-def row_build_lists(sim, grid, radius, rows=None):
+def row_build_lists(sim, grid, radius, rows=None, slots=None):
     """The list of the pairs within ``radius`` (m) by the row build's two launches: entries, fluid and wall counts,
     overflow, the build counter and the reference positions (numpy). ``rows`` (default ``rows_per_axis``) sets the
-    segments per axis: fewer leave the particles whose query has more rows to one thread each."""
+    segments per axis: fewer leave the particles whose query has more rows to one thread each; ``slots`` the entries
+    each segment keeps for the write (0: it scans its row again; few: fuller rows are scanned again)."""
     nl = sim.solver.neighbours
-    device, cfg, n = sim.model.device, sim.model.config, sim.fluid_count
-    count, write = make_row_build_kernels(cfg)
-    rows = rows or rows_per_axis(radius, nl.support_radius)
-    rows_z, count_of_segments = segment_layout(len(cfg.periodic_axes), cfg.dim, rows)
-    segments = wp.zeros((count_of_segments, n), dtype=wp.vec2i, device=device)
+    device, n = sim.model.device, sim.fluid_count
+    build = RowBuild(sim.model.config, n, radius, nl.support_radius, device, rows=rows, slots=slots)
     out = [wp.zeros_like(nl.entries), wp.zeros_like(nl.fluid_counts), wp.zeros_like(nl.wall_counts),
            wp.zeros(1, dtype=wp.int32, device=device)]
     builds = wp.zeros(1, dtype=wp.int32, device=device)
     reference = wp.zeros(n, dtype=wp.vec3, device=device)
     gate = wp.ones(1, dtype=wp.float32, device=device)
     grids = [grid.id, nl.sorted_positions, nl._boundary_grid, nl.sorted_boundary_positions, *nl.grid_dims]
-    h_squared = squared_radius_limit(radius)
-    wp.launch(count, dim=segments.shape[0] * n, device=device,
-              inputs=[*grids, radius, h_squared, nl.wall_cells, out[0], segments, rows_z, rows, n, gate, 0.0])
-    wp.launch(write, dim=segments.shape[0] * n, device=device,
-              inputs=[*grids, radius, h_squared, *out, segments, rows_z, rows, n, gate, 0.0, reference, builds])
+
+    def launch(kernel, threads, inputs, taped):
+        wp.launch(kernel, dim=threads, device=device, inputs=inputs)
+
+    build.launch(launch, grids, radius, squared_radius_limit(radius), nl.wall_cells, *out, gate, reference, builds, n)
     return [a.numpy() for a in out] + [builds.numpy(), reference.numpy()]
 
 
@@ -295,7 +293,8 @@ def test_cell_and_row_builds_write_the_particle_build_lists(device, case, capaci
     """The CPU's build (one thread per grid cell, ``cell_build``), the small scenes' build (one thread per row of a
     particle's scan, ``row_build``) and the particle build give the same entries in every slot, the same counts and
     the same overflow, off the lattice, across periodic faces, at the Verlet skin's radius, with lists too short
-    (capacity 12) and with too few segments (2 rows, so that one thread scans a query's rows), on every device."""
+    (capacity 12), with too few segments (2 rows, so that one thread scans a query's rows) and with the rows' entries
+    kept for the write, none kept or too few slots to keep them all, on every device."""
     kw = {"neighbour_list": True}
     if capacity:
         kw["neighbour_capacity"] = capacity
@@ -328,6 +327,8 @@ def test_cell_and_row_builds_write_the_particle_build_lists(device, case, capaci
                               wp.ones(1, dtype=wp.float32, device=device), 0.0, reference, builds, 0])
             results.append([a.numpy() for a in out] + [builds.numpy(), reference.numpy()])
         results.append(row_build_lists(sim, grid, radius))
+        results.append(row_build_lists(sim, grid, radius, slots=0))  # every row scanned again by the write
+        results.append(row_build_lists(sim, grid, radius, slots=3))  # the fuller rows scanned again
         results.append(row_build_lists(sim, grid, radius, rows=2))  # a query of 3 rows or more: one thread
         for other in results[1:]:
             for got, expected in zip(other, results[0]):

@@ -37,7 +37,7 @@ from ..launches import LaunchReplays, Split
 from .cell_build import make_cell_build_kernel
 from .hash_cells import grid_cell_end, grid_cell_start, near_walls, query_cells, row_range, wrap_cell
 from .periodic import PeriodicImages, image_count, image_shift
-from .row_build import make_row_build_kernels, rows_per_axis, segment_layout
+from .row_build import RowBuild
 
 #: default capacity over the number of lattice sites in a ball of radius h (the mean neighbour count of a disordered
 #: fluid at rest density, fluid and wall together): room for 50 % compression or clustering
@@ -449,12 +449,9 @@ class NeighbourList:
         self._by_cell = wp.get_device(device).is_cpu
         self._kernel = make_cell_build_kernel(cfg) if self._by_cell else make_build_kernel(cfg)
         self._build_threads = int(np.prod(model.grid_dims)) if self._by_cell else None
-        self._by_row = None  # (count kernel, write kernel, rows along z, rows along y, segment counts (G, N))
+        self._by_row = None  # the RowBuild, or None
         if not self._by_cell and particle_count < ROW_BUILD_BELOW:
-            rows = rows_per_axis(self.support_radius + self.skin, self.support_radius)
-            rows_z, segments = segment_layout(len(cfg.periodic_axes), cfg.dim, rows)
-            self._by_row = (*make_row_build_kernels(cfg), rows_z, rows,
-                            wp.zeros((segments, particle_count), dtype=wp.vec2i, device=device))
+            self._by_row = RowBuild(cfg, particle_count, self.support_radius + self.skin, self.support_radius, device)
         self._mark_walls = make_mark_listed_walls_kernel(cfg)
         list_radius = self.support_radius + self.skin
         self.wall_cells = wp.array(wall_cell_flags(model.boundary_positions.numpy() if cfg.has_boundary else
@@ -512,7 +509,7 @@ class NeighbourList:
         n = self.fluid_counts.size
         total = 4 * (self.capacity + 2) * n + 12 * n + 8
         if self._by_row is not None:
-            total += self._by_row[4].size * 8
+            total += self._by_row.nbytes
         if self.skin > 0.0:
             total += 4 * (self.skin_capacity + 2) * n + 12 * n + 4
         return total
@@ -551,13 +548,8 @@ class NeighbourList:
         launch = self._launches.launch
         n = self._count
         if self._by_row is not None:
-            count, write, rows_z, rows, segments = self._by_row
-            threads = segments.shape[0] * n
-            launch(count, threads, [*grids, radius, self._squared_radius, self.wall_cells, entries, segments, rows_z,
-                                    rows, n, gate, 0.0], taped=False)
-            launch(write, threads, [*grids, radius, self._squared_radius, entries, fluid_counts, wall_counts,
-                                    self.overflow, segments, rows_z, rows, n, gate, 0.0, reference, self.builds],
-                   taped=False)
+            self._by_row.launch(launch, grids, radius, self._squared_radius, self.wall_cells, entries, fluid_counts,
+                                wall_counts, self.overflow, gate, reference, self.builds, n)
             return
         launch(self._kernel, self._build_threads or n, [*grids, radius, self._squared_radius, self.wall_cells,
                                                          entries, fluid_counts, wall_counts, self.overflow, gate, 0.0,

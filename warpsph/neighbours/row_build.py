@@ -5,13 +5,15 @@ rows of 3 cells around it, fluid grid and wall grid, one after the other. Below 
 more thread slots than particles, so the pass takes as long as one thread's loop. Here one thread takes one row
 (a "segment": query image s, row offsets dz, dy) of one particle, in two launches:
 
-1. ``count``: each thread counts its row's fluid and wall neighbours into ``segment_counts[g, i]``;
+1. ``collect``: each thread scans its row, counts its fluid and wall neighbours into ``segment_counts[g, i]`` and
+   keeps the first ``SEGMENT_SLOTS`` entries of each kind in its own slots of ``hits`` / ``wall_hits``;
 2. ``write``: each thread adds up the counts of its particle's earlier segments (the offset of its first entry) and
-   scans its row again, writing the entries there; segment 0 writes the particle's counts.
+   copies its kept entries there (a row with more neighbours than slots, or every row at ``SEGMENT_SLOTS`` = 0, is
+   scanned again); segment 0 writes the particle's counts.
 
 The segments are ordered as the particle pass visits them (images, then z, then y), so the lists are the particle
-pass's entry for entry. Each row is scanned twice, so above the point where the GPU is full this costs more than
-the particle pass; ``NeighbourList`` uses it below ``ROW_BUILD_BELOW`` fluid particles on CUDA
+pass's entry for entry. Above the point where the GPU is full this costs more than the particle pass;
+``NeighbourList`` uses it below ``ROW_BUILD_BELOW`` fluid particles on CUDA
 (docs/performance.md#neighbour-list-build-for-small-scenes).
 """
 
@@ -24,6 +26,10 @@ import warp as wp
 
 from .hash_cells import near_walls, query_cells, scan_row, wrap_cell
 from .periodic import PeriodicImages
+
+#: entries of each kind a segment keeps from its scan for the write launch (0: the write scans every row again);
+#: a row of 3 cells at h = 2 dx holds about 24 candidates, of which at most about 12 lie within h
+SEGMENT_SLOTS = 16
 
 
 def rows_per_axis(radius: float, cell_width: float) -> int:
@@ -70,11 +76,13 @@ def segment_scan(grid: wp.uint64, sorted_positions: wp.array(dtype=wp.vec3), nx:
 
 
 @functools.cache
-def make_row_build_kernels(cfg):
-    """(count, write): the two launches of the row build, each with one thread per (segment g, sorted index), thread
-    g ``particles`` + sorted index."""
+def make_row_build_kernels(cfg, slots: int = SEGMENT_SLOTS):
+    """(collect, write): the two launches of the row build, each with one thread per (segment g, sorted index),
+    thread g ``particles`` + sorted index; ``slots`` entries of each kind kept per segment (0: none, the write scans
+    again)."""
     pim = PeriodicImages.of(cfg)
     images = pim.count
+    kept = int(slots)
 
     @wp.func
     def segment(t: int, particles: int, rows_z: int, rows: int):
@@ -87,7 +95,7 @@ def make_row_build_kernels(cfg):
         return tid, g, s, dz, rest - dz * rows
 
     @cfg.pass_kernel(enable_backward=False)
-    def count_row_neighbours(
+    def collect_row_neighbours(
         fluid_grid: wp.uint64,
         sorted_positions: wp.array(dtype=wp.vec3),  # m, (N,), fluid positions in the grid's order
         boundary_grid: wp.uint64,
@@ -98,8 +106,9 @@ def make_row_build_kernels(cfg):
         h: float,  # list radius, m
         h_squared: float,  # m^2, squared_radius_limit(h)
         wall_cells: wp.array(dtype=wp.uint8),  # (nx ny nz,): 1 where a scan can reach a wall (wall_cell_flags)
-        entries: wp.array2d(dtype=wp.int32),  # (K, N), not written here
         segment_counts: wp.array2d(dtype=wp.vec2i),  # out, (G, N): fluid and wall neighbours of each segment
+        hits: wp.array2d(dtype=wp.int32),  # out, (G slots, N): segment g's first fluid entries, rows g slots + n
+        wall_hits: wp.array2d(dtype=wp.int32),  # out, (G slots, N) or (0, N): and its wall entries
         rows_z: int,  # rows along z per image (1 in 2D)
         rows: int,  # rows along y
         particles: int,  # the fluid particles of this build (N, or fewer under emitters and sinks)
@@ -109,17 +118,18 @@ def make_row_build_kernels(cfg):
         if gate[0] <= gate_limit:
             return
         tid, g, s, dz, dy = segment(wp.tid(), particles, rows_z, rows)
-        i = wp.hash_grid_point_id(fluid_grid, tid)
         x_q = wp.static(pim.query)(sorted_positions[tid], s, 1.0)
+        first = g * wp.static(kept)
         fluid = int(0)
         walls = int(0)
         if wp.static(pim.reaches)(x_q, s, h):
             fluid = segment_scan(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, h_squared, dz, dy, rows_z, rows,
-                                 tid, entries, i, 0, 0, 0, wp.static(images), s)
+                                 tid, hits, tid, first, first + wp.static(kept), 0, wp.static(images), s)
             if wp.static(cfg.has_boundary):
                 if near_walls(boundary_grid, wall_cells, x_q, nx, ny, nz):
                     walls = segment_scan(boundary_grid, sorted_boundary_positions, nx, ny, nz, x_q, h, h_squared,
-                                         dz, dy, rows_z, rows, -1, entries, i, 0, 0, 1, wp.static(images), s)
+                                         dz, dy, rows_z, rows, -1, wall_hits, tid, first, first + wp.static(kept), 0,
+                                         wp.static(images), s)
         segment_counts[g, tid] = wp.vec2i(fluid, walls)
 
     @cfg.pass_kernel(enable_backward=False)
@@ -137,7 +147,9 @@ def make_row_build_kernels(cfg):
         fluid_counts: wp.array(dtype=wp.int32),  # out, (N,)
         wall_counts: wp.array(dtype=wp.int32),  # out, (N,)
         overflow: wp.array(dtype=wp.int32),  # (1,), atomic max of the counts that did not fit
-        segment_counts: wp.array2d(dtype=wp.vec2i),  # (G, N), from count_row_neighbours
+        segment_counts: wp.array2d(dtype=wp.vec2i),  # (G, N), from collect_row_neighbours
+        hits: wp.array2d(dtype=wp.int32),  # (G slots, N), from collect_row_neighbours
+        wall_hits: wp.array2d(dtype=wp.int32),  # (G slots, N) or (0, N)
         rows_z: int,
         rows: int,
         particles: int,
@@ -178,12 +190,62 @@ def make_row_build_kernels(cfg):
             fluid_counts[i] = fluid_stored
             wall_counts[i] = walls_stored
         x_q = wp.static(pim.query)(x_i, s, 1.0)
+        first = g * wp.static(kept)
         if own[0] > 0 and fluid_before < fluid_stored:
-            segment_scan(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, h_squared, dz, dy, rows_z, rows, tid,
-                         entries, i, fluid_before, fluid_stored, 0, wp.static(images), s)
+            if own[0] <= wp.static(kept):  # all kept: copy them
+                for n in range(wp.min(own[0], fluid_stored - fluid_before)):
+                    entries[fluid_before + n, i] = hits[first + n, tid]
+            else:
+                segment_scan(fluid_grid, sorted_positions, nx, ny, nz, x_q, h, h_squared, dz, dy, rows_z, rows, tid,
+                             entries, i, fluid_before, fluid_stored, 0, wp.static(images), s)
         if wp.static(cfg.has_boundary):
             if own[1] > 0 and walls_before < walls_stored:
-                segment_scan(boundary_grid, sorted_boundary_positions, nx, ny, nz, x_q, h, h_squared, dz, dy, rows_z,
-                             rows, -1, entries, i, walls_before, walls_stored, 1, wp.static(images), s)
+                if own[1] <= wp.static(kept):  # the walls' entries fill the list from its end
+                    for n in range(wp.min(own[1], walls_stored - walls_before)):
+                        entries[capacity - 1 - walls_before - n, i] = wall_hits[first + n, tid]
+                else:
+                    segment_scan(boundary_grid, sorted_boundary_positions, nx, ny, nz, x_q, h, h_squared, dz, dy,
+                                 rows_z, rows, -1, entries, i, walls_before, walls_stored, 1, wp.static(images), s)
 
-    return count_row_neighbours, write_row_neighbours
+    return collect_row_neighbours, write_row_neighbours
+
+
+class RowBuild:
+    """The row build's kernels and scratch for ``particle_count`` fluid particles and a list ``radius`` (m) on a grid
+    of cells of ``cell_width`` (m): ``segment_counts`` (vec2i, (G, N)) and ``hits``, ``wall_hits`` (int32,
+    (G slots, N); no rows for ``wall_hits`` without walls), 8 + 8 slots B per segment and fluid particle.
+    ``rows`` overrides the rows per axis (tests: fewer, so that one thread scans a query's rows); ``slots`` the
+    entries kept per segment (default ``SEGMENT_SLOTS``)."""
+
+    def __init__(self, cfg, particle_count: int, radius: float, cell_width: float, device, rows: int | None = None,
+                 slots: int | None = None):
+        slots = SEGMENT_SLOTS if slots is None else int(slots)
+        self.rows = int(rows or rows_per_axis(radius, cell_width))
+        self.rows_z, segments = segment_layout(len(cfg.periodic_axes), cfg.dim, self.rows)
+        self.collect, self.write = make_row_build_kernels(cfg, slots)
+        n = int(particle_count)
+        self.segment_counts = wp.zeros((segments, n), dtype=wp.vec2i, device=device)
+        self.hits = wp.zeros((segments * slots, n), dtype=wp.int32, device=device)
+        self.wall_hits = wp.zeros((segments * slots if cfg.has_boundary else 0, n), dtype=wp.int32, device=device)
+
+    @staticmethod
+    def bytes_per_particle(segments: int, has_boundary: bool, slots: int | None = None) -> int:
+        """Scratch bytes per fluid particle of ``segments`` segments (``segment_layout``)."""
+        slots = SEGMENT_SLOTS if slots is None else int(slots)
+        return segments * (8 + 4 * slots * (2 if has_boundary else 1))
+
+    @property
+    def nbytes(self) -> int:
+        return self.segment_counts.size * 8 + (self.hits.size + self.wall_hits.size) * 4
+
+    def launch(self, launch, grids: list, radius: float, h_squared: float, wall_cells, entries, fluid_counts,
+               wall_counts, overflow, gate, reference, builds, particles: int) -> None:
+        """The two launches through ``launch`` (``LaunchReplays.launch``, or a function taking the same arguments):
+        ``grids`` = (fluid grid, sorted positions, wall grid, sorted wall positions, nx, ny, nz), the list radius
+        (m) and its ``squared_radius_limit``, then the list's arrays as the particle pass takes them."""
+        threads = self.segment_counts.shape[0] * particles
+        launch(self.collect, threads, [*grids, radius, h_squared, wall_cells, self.segment_counts, self.hits,
+                                       self.wall_hits, self.rows_z, self.rows, particles, gate, 0.0], taped=False)
+        launch(self.write, threads, [*grids, radius, h_squared, entries, fluid_counts, wall_counts, overflow,
+                                     self.segment_counts, self.hits, self.wall_hits, self.rows_z, self.rows,
+                                     particles, gate, 0.0, reference, builds], taped=False)
