@@ -387,7 +387,7 @@ def _list_arrays(capacity: int, particle_count: int, device):
 
 #: fluid particles below which CUDA builds the list one row of a particle's scan per thread (``row_build``)
 #: instead of one particle per thread (docs/performance.md#neighbour-list-build-for-small-scenes)
-ROW_BUILD_BELOW = 40_000
+ROW_BUILD_BELOW = 50_000
 
 #: the largest int32 entry: an entry is the neighbour's index times 3^(periodic axes) plus its image
 MAX_ENTRY = 2**31 - 1
