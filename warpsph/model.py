@@ -121,6 +121,12 @@ class Model:
         return self.config.kernel_functions()
 
     @property
+    def wall_sum_reference(self) -> tuple:
+        """(dim, h in m, rho0 in kg/m^3, c0 in m/s): what the fixed-point wall sums are scaled by
+        (``warpsph.boundary.extrapolation.fixed_point_scales``)."""
+        return (self.dim, self.support_radius, self.rest_density, self.speed_of_sound)
+
+    @property
     def smoothing_length(self) -> float:
         """l = h/2 in m: the length used by the CFL criteria and the viscosity regularisation."""
         return 0.5 * self.support_radius

@@ -35,7 +35,7 @@ BOUNDARY_DENSITIES = ("mirrored", "akinci2012")
 DENSITY_METHODS = ("continuity", "summation")
 WALL_PRESSURES = ("mirrored", "akinci2012")
 WALL_VELOCITIES = ("adami2012", "rest")
-WALL_SUMS = ("gather", "scatter")
+WALL_SUMS = ("gather", "scatter", "fixed_point")
 SURFACE_TENSION_MODELS = ("csf", "akinci2013")
 
 #: default support radius over particle spacing, h/dx, per dimension (docs/physics.md#smoothing-kernels)
@@ -263,8 +263,9 @@ class WallOptions:
     wall_artificial_viscosity: bool | str | None = None
     #: the wall impact term that stops thin fast splashes at walls (warpsph.terms.wall_impact)
     wall_impact_pressure: bool | None = None
-    #: wall pressures and velocities by the reproducible "gather" over the walls or the fluid's atomic "scatter";
-    #: None: gather on CUDA, scatter on the CPU (docs/performance.md#wall-sums)
+    #: wall pressures and velocities by the reproducible "gather" over the walls, the fluid's atomic "scatter", or
+    #: its reproducible "fixed_point" form (integer sums); None: gather on CUDA, scatter on the CPU
+    #: (docs/performance.md#wall-sums)
     wall_sums: str | None = None
 
 
@@ -574,8 +575,8 @@ def _resolve_walls(o: WallOptions, solver: str, alpha: float) -> WallOptions:
         raise ValueError(f"wall_impact_pressure must be True, False or None (by solver); got "
                          f"{o.wall_impact_pressure!r}")
     if o.wall_sums is not None and o.wall_sums not in WALL_SUMS:
-        raise ValueError(f"wall_sums must be one of 'gather', 'scatter' or None (by device: gather on CUDA, scatter "
-                         f"on the CPU); got {o.wall_sums!r}")
+        raise ValueError(f"wall_sums must be one of 'gather', 'scatter', 'fixed_point' or None (by device: gather on "
+                         f"CUDA, scatter on the CPU); got {o.wall_sums!r}")
     return WallOptions(wall_velocity=o.wall_velocity, wall_artificial_viscosity=wall_av,
                        wall_impact_pressure=impact, wall_sums=o.wall_sums)
 

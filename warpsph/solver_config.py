@@ -38,6 +38,8 @@ class SolverConfig:
         neighbour_list: the neighbour passes loop over a per-step list instead of querying the hash grid
         wall_gather: wall pressures and velocities by the reproducible gather over the walls (else the fluid's
             scatter; ``warpsph.boundary.extrapolation``)
+        wall_fixed_point: the scatter adds into int64 fixed-point sums (reproducible on every device; not with
+            ``wall_gather``)
         gradient_cache: DFSPH stores each list entry's kernel gradient for its Jacobi iterations
         chebyshev: DFSPH's constant-density solve is Chebyshev-accelerated (``Numerics.chebyshev_spectral_radius``
             > 0; the radius itself is a coefficient, not compiled in)
@@ -63,6 +65,7 @@ class SolverConfig:
     periodic_upper: tuple[float, float, float] = (0.0, 0.0, 0.0)
     neighbour_list: bool = False
     wall_gather: bool = False
+    wall_fixed_point: bool = False
     gradient_cache: bool = False
     chebyshev: bool = False
     terms: tuple = ()

@@ -1,6 +1,7 @@
-"""The two forms of the wall extrapolation (warpsph.boundary.extrapolation): the gather over the wall particles
-gives the scatter's wall pressures and no-slip velocities, and runs repeat bitwise on every device (on CUDA that is
-what the gather and the fixed-point DFSPH residual are for)."""
+"""The three forms of the wall extrapolation (warpsph.boundary.extrapolation): the gather over the wall particles
+and the fixed-point scatter give the scatter's wall pressures and no-slip velocities, and runs repeat bitwise on
+every device (on CUDA that is what the gather, the fixed-point scatter and the fixed-point DFSPH residual are
+for)."""
 
 import dataclasses
 
@@ -9,12 +10,15 @@ import pytest
 import warp as wp
 
 import warpsph as ws
-from warpsph.boundary.extrapolation import WallExtrapolation
+from warpsph.boundary.extrapolation import WallExtrapolation, fixed_point_scales
 from warpsph.validation import poiseuille
 
 #: wall pressures of the two forms agree to this fraction of the largest wall pressure (float32 sums of ~50 terms
 #: in another order; a missing term, e.g. the hydrostatic g . x_kf part, is rho0 g dx / p_max ~ 5 % here)
 PRESSURE_RTOL = 1.0e-5
+
+#: fluid particles a wall particle's sums take shares from, at most (h = 2 dx: about 33 lattice sites in 3D)
+PAIRS = 64
 
 
 def dam_break(dim, **numerics):
@@ -43,29 +47,52 @@ CASES = {
 }
 
 
-def wall_values(sim, form):
+def wall_values(sim, form, repeats=1):
     """The wall pressures (Pa, (Nb,); None for DFSPH) and velocities (m/s, (Nb, 3)) that ``form`` computes from the
-    simulation's current state, on the grid and neighbour list that the solver's density phase builds there."""
+    simulation's current state, on the grid and neighbour list that the solver's density phase builds there;
+    ``repeats`` launches, which must give the same bits."""
     solver, m, state = sim.solver, sim.model, sim.state
-    cfg = dataclasses.replace(m.config, wall_gather=form == "gather")
+    cfg = dataclasses.replace(m.config, wall_gather=form == "gather", wall_fixed_point=form == "fixed_point")
     wcsph = isinstance(solver, ws.WCSPHSolver)
     solver.compute_density(state)
     nb = m.boundary_count
     sums = (wp.zeros(nb, dtype=wp.float32, device=m.device), wp.zeros(nb, dtype=wp.float32, device=m.device),
             wp.zeros(nb, dtype=wp.vec3, device=m.device))
-    pressures = wp.zeros(nb, dtype=wp.float32, device=m.device)
-    velocities = wp.zeros(nb, dtype=wp.vec3, device=m.device)
-    walls = WallExtrapolation(cfg, nb, m.device, pressures=wcsph)
-    assert walls.gather == (form == "gather")
+    walls = WallExtrapolation(cfg, nb, m.device, pressures=wcsph, reference=m.wall_sum_reference)
+    assert walls.gather == (form == "gather") and walls.fixed_point == (form == "fixed_point")
+    results = []
+    for _ in range(repeats):  # the fixed-point form zeroes its sums after reading them: a repeat gives the same
+        pressures = wp.zeros(nb, dtype=wp.float32, device=m.device)
+        velocities = wp.zeros(nb, dtype=wp.vec3, device=m.device)
+        walls.launch(solver.search.loop_args, solver.neighbours, state.positions, state.densities, state.pressures,
+                     state.velocities, m.coefficients.gravity, sums, pressures, velocities)
+        results.append(((pressures.numpy() if wcsph else None), velocities.numpy()))
+    for p, v in results[1:]:
+        np.testing.assert_array_equal(v, results[0][1])
+        if wcsph:
+            np.testing.assert_array_equal(p, results[0][0])
+    return results[0]
+
+
+def shepard_weights(sim):
+    """sum_f W_kf of every wall particle (1/m^dim, (Nb,)), by the float scatter, at the current state."""
+    solver, m, state = sim.solver, sim.model, sim.state
+    cfg = dataclasses.replace(m.config, wall_gather=False, wall_fixed_point=False)
+    nb = m.boundary_count
+    sums = (wp.zeros(nb, dtype=wp.float32, device=m.device), wp.zeros(nb, dtype=wp.float32, device=m.device),
+            wp.zeros(nb, dtype=wp.vec3, device=m.device))
+    walls = WallExtrapolation(cfg, nb, m.device, pressures=isinstance(solver, ws.WCSPHSolver))
     walls.launch(solver.search.loop_args, solver.neighbours, state.positions, state.densities, state.pressures,
-                 state.velocities, m.coefficients.gravity, sums, pressures, velocities)
-    return (pressures.numpy() if wcsph else None), velocities.numpy()
+                 state.velocities, m.coefficients.gravity, sums, wp.zeros(nb, dtype=wp.float32, device=m.device),
+                 wp.zeros(nb, dtype=wp.vec3, device=m.device))
+    return sums[0].numpy()
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_gather_gives_the_scatters_wall_values(device, case):
-    """From one state (0.03 s into the run, so the fluid moves along the walls): the gather's wall pressures
-    (WCSPH) and no-slip velocities are the scatter's to float32 rounding, on the same grid and list; the walls carry
+def test_gather_and_fixed_point_give_the_scatters_wall_values(device, case):
+    """From one state (0.03 s into the run, so the fluid moves along the walls): the gather's and the fixed-point
+    scatter's wall pressures (WCSPH) and no-slip velocities are the scatter's to float32 rounding, on the same grid
+    and list, and a second launch gives the same bits (the fixed-point sums start from zero again); the walls carry
     real values (pressure, a live mirrored velocity)."""
     scene, numerics = CASES[case]()
     sim = scene.build(device=device, **numerics)
@@ -79,22 +106,43 @@ def test_gather_gives_the_scatters_wall_values(device, case):
         sim.state.velocities.assign(v)
     sim.advance_to(0.03)
     p_s, v_s = wall_values(sim, "scatter")
-    p_g, v_g = wall_values(sim, "gather")
-    if p_s is not None:
-        assert p_s.max() > (0.0 if case.endswith("periodic") else 100.0)  # Pa: the walls hold the column up
-        np.testing.assert_allclose(p_g, p_s, rtol=0.0, atol=PRESSURE_RTOL * p_s.max())
     speed = np.abs(v_s).max()
     assert speed > 0.05 * np.abs(sim.velocities()).max()  # the mirrored velocity is live
-    np.testing.assert_allclose(v_g, v_s, rtol=0.0, atol=1.0e-5 * speed)
+    if p_s is not None:
+        assert p_s.max() > (0.0 if case.endswith("periodic") else 100.0)  # Pa: the walls hold the column up
+    # the fixed-point form's own rounding: each of at most PAIRS shares of the sums is off by up to half a step
+    # (FixedPointScales), which the Shepard quotient divides by the wall particle's weight; a wall particle whose
+    # only fluid lies at the support's edge (lattice pairs at h less one float32 ulp) has a weight below one step
+    # and reads 0, where the float forms divide two vanishing sums (its pair force, ~ grad W there, is nil)
+    weight = shepard_weights(sim).astype(np.float64)
+    scales = fixed_point_scales(*sim.model.wall_sum_reference)
+    with np.errstate(divide="ignore"):
+        share_error = 0.5 * PAIRS / weight
+    well_resolved = weight * sim.model.support_radius ** sim.model.dim >= 2.0 ** -24
+    assert well_resolved.sum() >= 4
+    for form in ("gather", "fixed_point"):
+        p_g, v_g = wall_values(sim, form, repeats=2)
+        fixed = form == "fixed_point"
+        if p_s is not None:
+            bound = share_error * (1.0 / scales.pressure + np.abs(p_s) / scales.weight) if fixed else 0.0
+            assert np.all(np.abs(p_g - p_s) <= PRESSURE_RTOL * p_s.max() + bound)
+            np.testing.assert_allclose(p_g[well_resolved], p_s[well_resolved], rtol=0.0,
+                                       atol=PRESSURE_RTOL * p_s.max())
+        bound = (share_error * (1.0 / scales.velocity + np.abs(v_s).max(axis=1) / scales.weight))[:, None] if fixed \
+            else 0.0
+        assert np.all(np.abs(v_g - v_s) <= 1.0e-5 * speed + bound)
+        np.testing.assert_allclose(v_g[well_resolved], v_s[well_resolved], rtol=0.0, atol=1.0e-5 * speed)
 
 
-@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
-def test_runs_repeat_bitwise(device, solver):
+@pytest.mark.parametrize("solver,wall_sums", [("wcsph", None), ("dfsph", None), ("wcsph", "fixed_point"),
+                                              ("dfsph", "fixed_point")])
+def test_runs_repeat_bitwise(device, solver, wall_sums):
     """The same run twice on one device gives the same bits (with the device's default wall sums: the gather on
-    CUDA, whose float atomics would otherwise add in a varying order; DFSPH's residual in fixed point)."""
+    CUDA, whose float atomics would otherwise add in a varying order; and with the fixed-point scatter; DFSPH's
+    residual in fixed point)."""
     runs = []
     for _ in range(2):
-        scene, numerics = dam_break(2, solver=solver)
+        scene, numerics = dam_break(2, solver=solver, wall_sums=wall_sums)
         sim = scene.build(device=device, **numerics)
         sim.advance_to(0.1)
         runs.append(sim)
@@ -125,7 +173,8 @@ def test_wall_sums_default_by_device_and_bad_value():
     assert scene.build(device="cpu").model.numerics.wall_sums == "scatter"
     assert not scene.build(device="cpu").model.config.wall_gather
     assert scene.build(device="cpu", wall_sums="gather").model.config.wall_gather
-    with pytest.raises(ValueError, match="wall_sums must be one of 'gather', 'scatter' or None"):
+    assert scene.build(device="cpu", wall_sums="fixed_point").model.config.wall_fixed_point
+    with pytest.raises(ValueError, match="wall_sums must be one of 'gather', 'scatter', 'fixed_point' or None"):
         scene.build(device="cpu", wall_sums="atomic")
 
 

@@ -23,8 +23,15 @@ dropped (no hydrostatic gradient there).
   (``NeighbourList.mark_listed_walls``) and skipped instead of walking their 27 cells for nothing.
   ``SolverConfig.wall_gather`` (``Numerics.wall_sums``) picks it; the default is the gather on CUDA and the scatter
   on the CPU.
+* **fixed-point scatter** (``make_scatter_kernel(..., fixed_point=True)`` then ``make_fixed_point_finish_kernel``):
+  the scatter with each share rounded to an integer number of steps (``FixedPointScales``: 2^-52 of 1/h^dim for
+  the weight, 2^-48 of rho0 c0^2 / h^dim and 2^-50 of c0 / h^dim for the sums) and added to int64 sums. Integer adds give
+  the same sum in any order, so it is bitwise reproducible on every device, as the gather is, with the scatter's
+  short loops over the fluid's listed walls instead of a grid query per wall particle; the finish pass divides and
+  zeroes the sums for the next step. Not differentiable: under a ``wp.Tape`` the gather runs in its place
+  (``SolverConfig.wall_fixed_point``, ``Numerics.wall_sums="fixed_point"``).
 
-Both sum the same pairs, so they agree to float32 rounding (tests/boundary/test_wall_extrapolation.py).
+All forms sum the same pairs, so they agree to float32 rounding (tests/boundary/test_wall_extrapolation.py).
 """
 
 from __future__ import annotations
@@ -81,10 +88,14 @@ def hydrostatic_gravity_mask(cfg) -> wp.vec3:
 
 
 @functools.cache
-def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True):
+def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True, fixed_point: bool = False):
     """The scatter's first half, launched over the fluid: each fluid particle f adds W_kf, (p_f + rho_f g .
     (x_k - x_f)) W_kf and (adami2012 wall velocity) v_f W_kf to the three sums of every wall particle k within h.
-    ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity)."""
+    ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity). ``fixed_point``: the shares
+    are rounded to steps of ``FixedPointScales`` and added to int64 sums (``FixedPointSums``), in any order the
+    same."""
+    if fixed_point:
+        return _make_fixed_point_scatter_kernel(cfg, pressures)
     kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
     periodic = bool(cfg.periodic_axes)
@@ -178,6 +189,163 @@ def make_finish_kernel(cfg: SolverConfig):
     return wall_finish
 
 
+#: the largest share (in steps) a fixed-point sum takes from one pair: 2^60, so that ~8 such shares still fit an int64
+FIXED_POINT_SHARE_LIMIT = float(2**60)
+
+
+@wp.struct
+class FixedPointScales:
+    """Steps per unit of the fixed-point wall sums: weight 2^52 h^dim (per 1/m^dim), pressure 2^48 h^dim / (rho0
+    c0^2) (per Pa/m^dim), velocity 2^50 h^dim / c0 (per m/s/m^dim). A kernel value is at most a few / h^dim and a
+    particle has at most ~100 neighbours, so the sums fit an int64 for pressures up to ~40 rho0 c0^2 and speeds up
+    to ~40 c0 (far beyond what the divergence guard lets a run reach); their resolution keeps the Shepard average of
+    a wall particle at the edge of the fluid's support (weight ~1e-6 / h^dim) to float32's relative precision."""
+
+    weight: float
+    pressure: float
+    velocity: float
+
+
+def fixed_point_scales(dim: int, h: float, rest_density: float, speed_of_sound: float) -> FixedPointScales:
+    """The scales of a model: support radius h (m), rho0 (kg/m^3), c0 (m/s)."""
+    scales = FixedPointScales()
+    volume = float(h) ** int(dim)
+    scales.weight = float(2**52) * volume
+    scales.pressure = float(2**48) * volume / (float(rest_density) * float(speed_of_sound) ** 2)
+    scales.velocity = float(2**50) * volume / float(speed_of_sound)
+    return scales
+
+
+@wp.func
+def fixed_point_share(value: float, scale: float) -> wp.int64:
+    """``value`` in steps of 1 / ``scale``, rounded to the nearest, within +-FIXED_POINT_SHARE_LIMIT."""
+    steps = wp.clamp(value * scale, -FIXED_POINT_SHARE_LIMIT, FIXED_POINT_SHARE_LIMIT)
+    return wp.int64(wp.round(steps))
+
+
+@wp.struct
+class FixedPointContext:
+    """Fluid particle i's shares, as the fixed-point scatter's pair function reads them."""
+
+    p_i: float  # Pa
+    rho_g: wp.vec3  # rho_i g, Pa/m
+    v_i: wp.vec3  # m/s (zero unless the wall velocity is extrapolated)
+    h: float  # m
+    rho_i: float  # kg/m^3
+    scales: FixedPointScales
+    wall_accelerations: wp.array(dtype=wp.vec3)  # m/s^2, (Nb,): the walls' own (moving walls), or empty
+    weight: wp.array(dtype=wp.int64)  # in/out, sum_f W_kf in steps, (Nb,)
+    pressure_sum: wp.array(dtype=wp.int64)  # in/out, steps, (Nb,)
+    velocity_sum: wp.array2d(dtype=wp.int64)  # in/out, steps, (Nb, 3)
+
+
+@functools.cache
+def _make_fixed_point_scatter_kernel(cfg: SolverConfig, pressures: bool):
+    kf = cfg.kernel_functions()
+    form = LoopForm.of(cfg)
+    periodic = bool(cfg.periodic_axes)
+    gravity_mask = hydrostatic_gravity_mask(cfg)
+    mirrored_velocity = cfg.mirrored_wall_velocity
+    moving = bool(cfg.moving_walls)
+
+    @wp.func(module="unique")
+    def scatter_pair(unused: int, ctx: FixedPointContext, k: int, x_ik: wp.vec3, r: float, slot: int) -> int:
+        """Fluid particle i's share of wall particle k's sums, in steps (x_ik = x_i - x_k in m, r = |x_ik| < h)."""
+        w = wp.static(kf.w)(r, ctx.h)
+        wp.atomic_add(ctx.weight, k, fixed_point_share(w, ctx.scales.weight))
+        if wp.static(pressures):
+            rho_g = ctx.rho_g
+            if wp.static(moving):  # rho_i (g - a_k): the wall's acceleration in the hydrostatic term
+                rho_g = rho_g - ctx.rho_i * ctx.wall_accelerations[k]
+            share = (ctx.p_i + wp.dot(rho_g, -x_ik)) * w
+            wp.atomic_add(ctx.pressure_sum, k, fixed_point_share(share, ctx.scales.pressure))
+        if wp.static(mirrored_velocity):
+            for axis in range(wp.static(3)):
+                wp.atomic_add(ctx.velocity_sum, k, axis, fixed_point_share(w * ctx.v_i[axis], ctx.scales.velocity))
+        return unused
+
+    walls_loop = wall_neighbours(form, scatter_pair)
+
+    @cfg.pass_kernel(enable_backward=False)
+    def wall_fixed_point_scatter(
+        nb: Neighbours,
+        positions: wp.array(dtype=wp.vec3),  # m, (N,)
+        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+        pressures: wp.array(dtype=wp.float32),  # Pa, (N,)
+        velocities: wp.array(dtype=wp.vec3),  # m/s, (N,)
+        gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
+        scales: FixedPointScales,
+        wall_weight: wp.array(dtype=wp.int64),  # in/out, steps, (Nb,), zero on entry
+        wall_pressure_sum: wp.array(dtype=wp.int64),  # in/out, steps, (Nb,), zero on entry
+        wall_velocity_sum: wp.array2d(dtype=wp.int64),  # in/out, steps, (Nb, 3), zero on entry
+        wall_accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (Nb,), the walls' own (moving walls), or empty
+    ):
+        i = thread_particle(nb, wp.tid())
+        g = gravity[0]
+        if wp.static(periodic):
+            g = wp.cw_mul(g, wp.static(gravity_mask))
+        ctx = FixedPointContext()
+        ctx.p_i = pressures[i]
+        ctx.rho_g = densities[i] * g
+        ctx.v_i = wp.vec3(0.0)
+        if wp.static(mirrored_velocity):
+            ctx.v_i = velocities[i]
+        ctx.h = nb.h
+        ctx.rho_i = densities[i]
+        ctx.scales = scales
+        ctx.wall_accelerations = wall_accelerations
+        ctx.weight = wall_weight
+        ctx.pressure_sum = wall_pressure_sum
+        ctx.velocity_sum = wall_velocity_sum
+        walls_loop(nb, i, positions[i], int(0), ctx)
+
+    return wall_fixed_point_scatter
+
+
+@functools.cache
+def make_fixed_point_finish_kernel(cfg: SolverConfig, pressures: bool = True):
+    """The fixed-point scatter's second half, over the wall particles: p_k = max(sum / weight, 0) and v_k as
+    ``make_finish_kernel``'s, from the int64 sums, which it then zeroes for the next step's scatter. A wall particle
+    with no fluid within h (weight 0) gets 0 and leaves its zero sums unwritten."""
+    mirrored_velocity = cfg.mirrored_wall_velocity
+    moving = bool(cfg.moving_walls)
+    with_pressures = bool(pressures)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def wall_fixed_point_finish(
+        scales: FixedPointScales,
+        wall_weight: wp.array(dtype=wp.int64),  # in/out (zeroed), steps, (Nb,)
+        wall_pressure_sum: wp.array(dtype=wp.int64),  # in/out (zeroed), steps, (Nb,)
+        wall_velocity_sum: wp.array2d(dtype=wp.int64),  # in/out (zeroed), steps, (Nb, 3)
+        boundary_pressures: wp.array(dtype=wp.float32),  # out, Pa, (Nb,) (with pressures only)
+        boundary_velocities: wp.array(dtype=wp.vec3),  # out, m/s, (Nb,) (adami2012 wall velocity only)
+        wall_velocities: wp.array(dtype=wp.vec3),  # m/s, (Nb,), the walls' own (moving walls), or empty
+    ):
+        k = wp.tid()
+        steps = wall_weight[k]
+        p_k = float(0.0)
+        v_k = wp.vec3(0.0)
+        if steps > wp.int64(0):
+            # the quotients in float64: the sums hold up to ~56 significant bits
+            weight = wp.float64(steps) / wp.float64(scales.weight)
+            if wp.static(with_pressures):
+                p_k = wp.max(float(wp.float64(wall_pressure_sum[k]) / wp.float64(scales.pressure) / weight), 0.0)
+                wall_pressure_sum[k] = wp.int64(0)
+            if wp.static(mirrored_velocity):
+                for axis in range(wp.static(3)):
+                    v_k[axis] = -float(wp.float64(wall_velocity_sum[k, axis]) / wp.float64(scales.velocity) / weight)
+                    wall_velocity_sum[k, axis] = wp.int64(0)
+                if wp.static(moving):
+                    v_k = wall_velocities[k] + v_k
+            wall_weight[k] = wp.int64(0)
+        if wp.static(with_pressures):
+            boundary_pressures[k] = p_k
+        if wp.static(mirrored_velocity):
+            boundary_velocities[k] = v_k
+
+    return wall_fixed_point_finish
+
+
 @functools.cache
 def make_gather_kernel(cfg: SolverConfig, pressures: bool = True):
     """The gather form (module docstring): one thread per wall particle k sums W_kf, (p_f + rho_f g . (x_k - x_f))
@@ -265,16 +433,19 @@ GATHER_SPLIT = Split(first="nb")
 
 
 class WallExtrapolation:
-    """Launches the wall extrapolation of one solver in the form its ``SolverConfig.wall_gather`` picks.
+    """Launches the wall extrapolation of one solver in the form its ``SolverConfig`` picks (``wall_gather``,
+    ``wall_fixed_point``, else the scatter).
 
     ``pressures``: compute p_k (WCSPH) or only v_k (DFSPH). The scatter needs three sum arrays per wall particle
     (``weight``, ``pressure_sum``, ``velocity_sum``: 1/m^dim, Pa/m^dim, m/s/m^dim, (Nb,)), which it zeroes first; the
-    gather ignores them. ``motion``: the model's ``MovingWalls`` (their velocities and accelerations enter), or None.
-    ``threads``: the host threads the gather splits over on the CPU (``Numerics.cpu_threads``); the scatter runs on
+    gather and the fixed-point scatter ignore them (the latter keeps its own int64 sums, in steps of
+    ``fixed_point_scales(reference)``: ``reference`` = (dim, h in m, rho0 in kg/m^3, c0 in m/s), needed for that
+    form). ``motion``: the model's ``MovingWalls`` (their velocities and accelerations enter), or None.
+    ``threads``: the host threads the gather splits over on the CPU (``Numerics.cpu_threads``); the scatters run on
     one."""
 
     def __init__(self, cfg: SolverConfig, boundary_count: int, device, pressures: bool = True, motion=None,
-                 threads: int = 1):
+                 threads: int = 1, reference: tuple | None = None):
         self.boundary_count = int(boundary_count)
         self.device = device
         if motion is not None:
@@ -284,15 +455,26 @@ class WallExtrapolation:
         self.pressures = bool(pressures)
         self.mirrored_velocity = cfg.mirrored_wall_velocity
         self.gather = bool(cfg.wall_gather)
+        self.fixed_point = bool(cfg.wall_fixed_point) and not self.gather
         self._launches = LaunchReplays(device, threads=threads)  # replayed from records on the CPU (warpsph.launches)
-        if self.gather:
-            self._gather_kernel = make_gather_kernel(cfg, self.pressures)
-            # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
-            self._no_listed = wp.zeros(0, dtype=wp.int32, device=device)  # empty: gather every wall particle
-            self._listed = self._no_listed
-            if cfg.neighbour_list:
-                self._listed = wp.zeros(self.boundary_count, dtype=wp.int32, device=device)
-        else:
+        # the gather: the form itself, or the fixed-point scatter's stand-in under a tape
+        self._gather_kernel = make_gather_kernel(cfg, self.pressures) if self.gather or self.fixed_point else None
+        # with the list: the wall particles some fluid particle lists (int32, (Nb,)); the others are skipped
+        self._no_listed = wp.zeros(0, dtype=wp.int32, device=device)  # empty: gather every wall particle
+        self._listed = self._no_listed
+        if self.gather and cfg.neighbour_list:
+            self._listed = wp.zeros(self.boundary_count, dtype=wp.int32, device=device)
+        if self.fixed_point:
+            if reference is None:
+                raise ValueError("WallExtrapolation: the fixed-point scatter needs reference=(dim, h, rho0, c0)")
+            self._scales = fixed_point_scales(*reference)
+            nb = self.boundary_count
+            self._fixed_sums = (wp.zeros(nb, dtype=wp.int64, device=device),
+                                wp.zeros(nb if self.pressures else 0, dtype=wp.int64, device=device),
+                                wp.zeros((nb if self.mirrored_velocity else 0, 3), dtype=wp.int64, device=device))
+            self._scatter_kernel = make_scatter_kernel(cfg, self.pressures, fixed_point=True)
+            self._finish_kernel = make_fixed_point_finish_kernel(cfg, self.pressures)
+        elif not self.gather:
             self._scatter_kernel = make_scatter_kernel(cfg, self.pressures)
             self._finish_kernel = make_finish_kernel(cfg)
 
@@ -303,9 +485,10 @@ class WallExtrapolation:
         m/s, all (N,)) on the step's neighbours ``nb`` (and its ``NeighbourList``, or None). ``sums`` = (weight,
         pressure_sum, velocity_sum), the scatter's."""
         n = positions.shape[0]
-        if self.gather:
+        taped = recording_tape() is not None
+        if self.gather or (self.fixed_point and taped):
             listed = self._listed
-            if recording_tape() is not None:
+            if taped:
                 # one marking array serves every step, so a tape's backward pass would read the last step's
                 # marks: under a tape every wall particle is gathered (the same values: unlisted ones sum nothing)
                 listed = self._no_listed
@@ -315,6 +498,15 @@ class WallExtrapolation:
                                   [nb, positions, densities, pressures, velocities, gravity, boundary_pressures,
                                    boundary_velocities, listed, self._wall_velocities, self._wall_accelerations],
                                   split=GATHER_SPLIT)
+            return
+        if self.fixed_point:  # the sums are zero here: the finish pass zeroes what it read
+            weight, pressure_sum, velocity_sum = self._fixed_sums
+            self._launches.launch(self._scatter_kernel, n,
+                                  [nb, positions, densities, pressures, velocities, gravity, self._scales, weight,
+                                   pressure_sum, velocity_sum, self._wall_accelerations], taped=False)
+            self._launches.launch(self._finish_kernel, self.boundary_count,
+                                  [self._scales, weight, pressure_sum, velocity_sum, boundary_pressures,
+                                   boundary_velocities, self._wall_velocities], taped=False)
             return
         weight, pressure_sum, velocity_sum = sums
         weight.zero_()

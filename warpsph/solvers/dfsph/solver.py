@@ -228,7 +228,7 @@ class DFSPHSolver(Solver):
         # around each wall particle (warpsph.boundary.extrapolation) without its pressure sums
         nb = model.boundary_count if cfg.mirrored_wall_velocity else 0
         self._walls = (WallExtrapolation(cfg, nb, device, pressures=False, motion=model.moving,
-                                         threads=self.cpu_threads)
+                                         threads=self.cpu_threads, reference=model.wall_sum_reference)
                        if nb else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves

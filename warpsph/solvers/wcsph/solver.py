@@ -133,7 +133,7 @@ class WCSPHSolver(Solver):
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
         self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving,
-                                        threads=self.cpu_threads)
+                                        threads=self.cpu_threads, reference=model.wall_sum_reference)
                        if model.boundary_count else None)
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves
