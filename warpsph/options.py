@@ -264,7 +264,7 @@ class WallOptions:
     #: the wall impact term that stops thin fast splashes at walls (warpsph.terms.wall_impact)
     wall_impact_pressure: bool | None = None
     #: wall pressures and velocities by the reproducible "gather" over the walls, the fluid's atomic "scatter", or
-    #: its reproducible "fixed_point" form (integer sums); None: gather on CUDA, scatter on the CPU
+    #: its reproducible "fixed_point" form (integer sums); None: fixed_point on CUDA, scatter on the CPU
     #: (docs/performance.md#wall-sums)
     wall_sums: str | None = None
 
@@ -431,8 +431,8 @@ class Numerics:
             check_choice("density", wcsph.density, DENSITY_METHODS)
         if device is not None:
             is_cpu = _is_cpu(device)
-            if walls.wall_sums is None:  # reproducible gather on CUDA, the cheaper scatter on the (in-order) CPU
-                walls = dataclasses.replace(walls, wall_sums="scatter" if is_cpu else "gather")
+            if walls.wall_sums is None:  # reproducible integer scatter on CUDA, the float one on the (in-order) CPU
+                walls = dataclasses.replace(walls, wall_sums="scatter" if is_cpu else "fixed_point")
             if dfsph_options.gradient_cache is None:  # measured to pay on the CPU (docs/performance.md#dfsph)
                 dfsph_options = dataclasses.replace(dfsph_options,
                                                     gradient_cache=dfsph and neighbours.neighbour_list and is_cpu)
@@ -575,8 +575,8 @@ def _resolve_walls(o: WallOptions, solver: str, alpha: float) -> WallOptions:
         raise ValueError(f"wall_impact_pressure must be True, False or None (by solver); got "
                          f"{o.wall_impact_pressure!r}")
     if o.wall_sums is not None and o.wall_sums not in WALL_SUMS:
-        raise ValueError(f"wall_sums must be one of 'gather', 'scatter', 'fixed_point' or None (by device: gather on "
-                         f"CUDA, scatter on the CPU); got {o.wall_sums!r}")
+        raise ValueError(f"wall_sums must be one of 'gather', 'scatter', 'fixed_point' or None (by device: fixed_point "
+                         f"on CUDA, scatter on the CPU); got {o.wall_sums!r}")
     return WallOptions(wall_velocity=o.wall_velocity, wall_artificial_viscosity=wall_av,
                        wall_impact_pressure=impact, wall_sums=o.wall_sums)
 

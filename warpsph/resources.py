@@ -10,9 +10,9 @@ axis at a time, and add up the bytes of the arrays that are allocated per partic
   ``Model`` (28 B per wall particle), the fluid's and the walls' ``wp.HashGrid`` (24 B per point, Warp reserves 1.5x
   the points twice over for its radix sort; 8 B per cell), the neighbour list (4 B per slot, ``neighbour_capacity``
   slots per fluid particle, plus 20 B; a Verlet skin list the same again at its own capacity), and each solver's
-  scratch (WCSPH: accelerations 12 B per fluid particle, wall sums 36 B per wall particle; DFSPH: 32 B per fluid
-  particle, 36 B per wall particle, 12 B per list slot with ``gradient_cache`` and 4 B per fluid particle with
-  ``chebyshev_spectral_radius``);
+  scratch (WCSPH: accelerations 12 B per fluid particle; DFSPH: 32 B per fluid particle; both 16 B per wall
+  particle and the wall sums' 20 B (scatter), 4 B (gather) or 32-40 B (fixed point); DFSPH 12 B per list slot
+  with ``gradient_cache`` and 4 B per fluid particle with ``chebyshev_spectral_radius``);
 * on the host while ``builder.build`` runs (NumPy, float64): the lattices, their hydrostatic start and their
   concatenation (``HOST_BYTES_PER_FLUID`` per fluid particle), the tank's sampling (the wall shell, built from one
   cross-section of the box's lattice: ``16 dim + 2`` B per wall particle and per site of that section) and the wall arrays
@@ -223,8 +223,18 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
             segments = segment_layout(len(scene.periodic), dim, rows)[1]
             dev[f"row build's scratch ({segments} segments per particle)"] = (
                 RowBuild.bytes_per_particle(segments, bool(nb)) * n)
+    # per wall particle: the solver's wall pressures and velocities (16 B) and the wall sums of its form: the float
+    # scatter's (20 B), the gather's listed flags (4 B, with the list) or the fixed-point scatter's int64 sums
+    # (8 B weight, 8 B pressure for WCSPH, 24 B velocity)
+    sums = getattr(numerics, "wall_sums", None)
+    if sums == "fixed_point":
+        wall_sums = 8 + 24 + (8 if numerics.solver == "wcsph" else 0)
+    elif sums == "gather":
+        wall_sums = 4 if numerics.neighbour_list else 0
+    else:
+        wall_sums = 20
     if numerics.solver == "dfsph":
-        dev["solver scratch"] = 32 * n + 40 * nb
+        dev["solver scratch"] = 32 * n + (16 + wall_sums) * nb
         ranges = split_ranges(getattr(numerics, "cpu_threads", None) or 1, n)
         if ranges > 1:  # the residual's int64 parts, a copy per range after the first (warpsph.launches.Split)
             dev[f"residual sums of {ranges} CPU thread ranges"] = 8 * RESIDUAL_PARTS * (ranges - 1)
@@ -234,7 +244,7 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
             dev["Chebyshev increments (4 B per fluid particle)"] = 4 * n
         dev["reordering scratch"] = 4 * n
     else:
-        dev["solver scratch"] = 12 * n + 40 * nb
+        dev["solver scratch"] = 12 * n + (16 + wall_sums) * nb
     host = {"fluid lattice": HOST_BYTES_PER_FLUID * n}
     if scene.tank is not None:
         walls_of_tank, section = tank_wall_count(scene.tank.lower, scene.tank.upper, dx, layers, dim, scene.periodic)

@@ -134,12 +134,12 @@ def test_gather_and_fixed_point_give_the_scatters_wall_values(device, case):
         np.testing.assert_allclose(v_g[well_resolved], v_s[well_resolved], rtol=0.0, atol=1.0e-5 * speed)
 
 
-@pytest.mark.parametrize("solver,wall_sums", [("wcsph", None), ("dfsph", None), ("wcsph", "fixed_point"),
-                                              ("dfsph", "fixed_point")])
+@pytest.mark.parametrize("wall_sums", [None, "gather", "fixed_point"])
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_runs_repeat_bitwise(device, solver, wall_sums):
-    """The same run twice on one device gives the same bits (with the device's default wall sums: the gather on
-    CUDA, whose float atomics would otherwise add in a varying order; and with the fixed-point scatter; DFSPH's
-    residual in fixed point)."""
+    """The same run twice on one device gives the same bits, with the device's default wall sums (on CUDA the
+    fixed-point scatter: float atomics would add in a varying order), the gather and the fixed-point scatter;
+    DFSPH's residual is in fixed point."""
     runs = []
     for _ in range(2):
         scene, numerics = dam_break(2, solver=solver, wall_sums=wall_sums)
@@ -158,13 +158,13 @@ def test_runs_repeat_bitwise(device, solver, wall_sums):
 @pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
 def test_defaults_by_device(device, solver):
     """What Scene.build and Simulation pick per device (docs/performance.md#measured-decisions): the neighbour list
-    everywhere; on CUDA the gather and frame graphs, on the CPU the scatter and plain launches."""
+    everywhere; on CUDA the fixed-point wall scatter and frame graphs, on the CPU the scatter and plain launches."""
     scene, _ = dam_break(2)
     sim = scene.build(device=device, solver=solver)
     cuda = wp.get_device(device).is_cuda
     assert sim.model.config.neighbour_list and sim.model.numerics.neighbour_list is True
-    assert sim.model.numerics.wall_sums == ("gather" if cuda else "scatter")
-    assert sim.model.config.wall_gather == cuda
+    assert sim.model.numerics.wall_sums == ("fixed_point" if cuda else "scatter")
+    assert sim.model.config.wall_fixed_point == cuda and not sim.model.config.wall_gather
     assert sim.frame_graphs == cuda
 
 

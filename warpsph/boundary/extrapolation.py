@@ -21,15 +21,16 @@ dropped (no hydrostatic gradient there).
   device, which a resumed run needs to reproduce the uninterrupted one on CUDA. With the neighbour list on, the
   wall particles that appear in no fluid particle's list (no fluid within h: p_k = 0, v_k = 0) are marked first
   (``NeighbourList.mark_listed_walls``) and skipped instead of walking their 27 cells for nothing.
-  ``SolverConfig.wall_gather`` (``Numerics.wall_sums``) picks it; the default is the gather on CUDA and the scatter
-  on the CPU.
+  ``SolverConfig.wall_gather`` (``Numerics.wall_sums``) picks it.
 * **fixed-point scatter** (``make_scatter_kernel(..., fixed_point=True)`` then ``make_fixed_point_finish_kernel``):
   the scatter with each share rounded to an integer number of steps (``FixedPointScales``: 2^-52 of 1/h^dim for
-  the weight, 2^-48 of rho0 c0^2 / h^dim and 2^-50 of c0 / h^dim for the sums) and added to int64 sums. Integer adds give
-  the same sum in any order, so it is bitwise reproducible on every device, as the gather is, with the scatter's
+  the weight, 2^-48 of rho0 c0^2 / h^dim and 2^-50 of c0 / h^dim for the sums) and added to int64 sums. Integer
+  adds give the same sum in any order, so it is bitwise reproducible on every device, as the gather is, with the scatter's
   short loops over the fluid's listed walls instead of a grid query per wall particle; the finish pass divides and
   zeroes the sums for the next step. Not differentiable: under a ``wp.Tape`` the gather runs in its place
   (``SolverConfig.wall_fixed_point``, ``Numerics.wall_sums="fixed_point"``).
+
+The default is the fixed-point scatter on CUDA and the scatter on the CPU (docs/performance.md#wall-sums).
 
 All forms sum the same pairs, so they agree to float32 rounding (tests/boundary/test_wall_extrapolation.py).
 """

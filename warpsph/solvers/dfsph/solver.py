@@ -233,8 +233,10 @@ class DFSPHSolver(Solver):
         #: s, wp.array(float64, (1,)): the time the moving solids are placed at in steps without a clock (advanced by
         #: each such step's dt); None where nothing moves
         self.motion_time = wp.zeros(1, dtype=wp.float64, device=device) if model.moving is not None else None
-        self._wall_weight, self._wall_pressure_sum, self._wall_pressures = (zeros(nb, wp.float32) for _ in range(3))
-        self._wall_velocity_sum = zeros(nb, wp.vec3)
+        sums = 0 if cfg.wall_gather or cfg.wall_fixed_point else nb  # only the float scatter adds into these
+        self._wall_weight, self._wall_pressure_sum = (zeros(sums, wp.float32) for _ in range(2))
+        self._wall_pressures = zeros(nb, wp.float32)
+        self._wall_velocity_sum = zeros(sums, wp.vec3)
         self.boundary_velocities = zeros(nb, wp.vec3)  # read only where the viscosity sees them
         self.walls = make_walls(model, zeros(0, wp.float32), self.boundary_velocities)
         self._drift_kernel = make_drift_kernel(cfg)

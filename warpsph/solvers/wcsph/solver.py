@@ -70,8 +70,8 @@ class StepScratch:
         accelerations: wp.array(vec3, (N,)), m/s^2, a_n
         boundary_pressures: wp.array(float32, (Nb,)), Pa, wall particle pressures (Adami et al. 2012)
         wall_weight, wall_pressure_sum: wp.array(float32, (Nb,)), 1/m^dim and Pa/m^dim, the two sums the fluid
-            scatters onto the walls before ``boundary_pressures`` = sum / weight (``wall_sums="scatter"`` only; the
-            gather keeps its sums in registers)
+            scatters onto the walls before ``boundary_pressures`` = sum / weight (``wall_sums="scatter"`` only, else
+            empty: the gather keeps its sums in registers, the fixed-point scatter its own int64 sums)
         wall_velocity_sum: wp.array(vec3, (Nb,)), m/s/m^dim, sum_f v_f W_kf (adami2012 wall velocity only)
         boundary_velocities: wp.array(vec3, (Nb,)), m/s, no-slip wall velocities -v_sum / weight (Adami et al. 2012,
             Eqs. 22-23; adami2012 wall velocity with physical viscosity only, else zero)
@@ -93,9 +93,11 @@ class StepScratch:
         self.search = NeighbourSearch(model, particle_count)
         self.accelerations = zeros(particle_count, wp.vec3)
         self.boundary_pressures = zeros(nb, wp.float32)
-        self.wall_weight = zeros(nb, wp.float32)
-        self.wall_pressure_sum = zeros(nb, wp.float32)
-        self.wall_velocity_sum = zeros(nb, wp.vec3)
+        cfg = model.config
+        sums = 0 if cfg.wall_gather or cfg.wall_fixed_point else nb  # only the float scatter adds into these
+        self.wall_weight = zeros(sums, wp.float32)
+        self.wall_pressure_sum = zeros(sums, wp.float32)
+        self.wall_velocity_sum = zeros(sums, wp.vec3)
         self.boundary_velocities = zeros(nb, wp.vec3)
         self.walls = make_walls(model, self.boundary_pressures, self.boundary_velocities)
         self.max_speed = wp.zeros(1, dtype=wp.float32, device=device)
