@@ -25,9 +25,9 @@ dropped (no hydrostatic gradient there).
 * **fixed-point scatter** (``make_scatter_kernel(..., fixed_point=True)`` then ``make_fixed_point_finish_kernel``):
   the scatter with each share rounded to an integer number of steps (``FixedPointScales``: 2^-52 of 1/h^dim for
   the weight, 2^-48 of rho0 c0^2 / h^dim and 2^-50 of c0 / h^dim for the sums) and added to int64 sums. Integer
-  adds give the same sum in any order, so it is bitwise reproducible on every device, as the gather is, with the scatter's
-  short loops over the fluid's listed walls instead of a grid query per wall particle; the finish pass divides and
-  zeroes the sums for the next step. Not differentiable: under a ``wp.Tape`` the gather runs in its place
+  adds give the same sum in any order, so it is bitwise reproducible on every device, as the gather is, with the
+  scatter's short loops over the fluid's listed walls instead of a grid query per wall particle; the finish pass
+  divides and zeroes the sums for the next step. Not differentiable: under a ``wp.Tape`` the gather runs in its place
   (``SolverConfig.wall_fixed_point``, ``Numerics.wall_sums="fixed_point"``).
 
 The default is the fixed-point scatter on CUDA and the scatter on the CPU (docs/performance.md#wall-sums).
