@@ -118,20 +118,21 @@ def test_gather_and_fixed_point_give_the_scatters_wall_values(device, case):
     scales = fixed_point_scales(*sim.model.wall_sum_reference)
     with np.errstate(divide="ignore"):
         share_error = 0.5 * PAIRS / weight
-    well_resolved = weight * sim.model.support_radius ** sim.model.dim >= 2.0 ** -24
-    assert well_resolved.sum() >= 4
     for form in ("gather", "fixed_point"):
         p_g, v_g = wall_values(sim, form, repeats=2)
         fixed = form == "fixed_point"
         if p_s is not None:
+            tolerance = PRESSURE_RTOL * p_s.max()
             bound = share_error * (1.0 / scales.pressure + np.abs(p_s) / scales.weight) if fixed else 0.0
-            assert np.all(np.abs(p_g - p_s) <= PRESSURE_RTOL * p_s.max() + bound)
-            np.testing.assert_allclose(p_g[well_resolved], p_s[well_resolved], rtol=0.0,
-                                       atol=PRESSURE_RTOL * p_s.max())
+            assert np.all(np.abs(p_g - p_s) <= tolerance + bound)
+            if fixed:  # the bound is no wider than float32's tolerance for most wall particles next to the fluid
+                assert (bound <= tolerance).sum() >= max(4, 0.5 * (weight > 0).sum())
+        tolerance = 1.0e-5 * speed
         bound = (share_error * (1.0 / scales.velocity + np.abs(v_s).max(axis=1) / scales.weight))[:, None] if fixed \
             else 0.0
-        assert np.all(np.abs(v_g - v_s) <= 1.0e-5 * speed + bound)
-        np.testing.assert_allclose(v_g[well_resolved], v_s[well_resolved], rtol=0.0, atol=1.0e-5 * speed)
+        assert np.all(np.abs(v_g - v_s) <= tolerance + bound)
+        if fixed:
+            assert (bound[:, 0] <= tolerance).sum() >= max(4, 0.5 * (weight > 0).sum())
 
 
 @pytest.mark.parametrize("wall_sums", [None, "gather", "fixed_point"])

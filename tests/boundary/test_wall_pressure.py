@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import warpsph as ws
+from warpsph.boundary.extrapolation import fixed_point_scales
 from warpsph.cli.arguments import load_scene_module
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -33,12 +34,21 @@ def reference_wall_pressures(x_wall, x_fluid, rho, p, g, h, dim):
     out = np.zeros(len(x_wall))
     near = weight > 0.0
     out[near] = np.maximum(num[near] / weight[near], 0.0)
-    return out, near
+    return out, near, weight
 
 
+#: fluid particles a wall particle's sums take shares from, at most (h = 2 dx: about 33 lattice sites in 3D)
+PAIRS = 64
+
+
+@pytest.mark.parametrize("wall_sums", [None, "fixed_point"])
 @pytest.mark.parametrize("dim,spacing", [(2, 0.1 / 12), (3, 0.1 / 6)])
-def test_wall_pressures_equal_brute_force(device, dim, spacing):
-    sim = dam_break_scene(dim=dim, spacing=spacing).build(device=device)
+def test_wall_pressures_equal_brute_force(device, dim, spacing, wall_sums):
+    """The wall pressures of the device's default wall sums and of the fixed-point scatter against a float64 brute
+    force: to float32 rounding, and for the fixed point within its own resolution besides (half a step of each
+    share, divided by the wall particle's weight: only wall particles whose fluid all lies at the support's edge,
+    where their pair forces vanish, read far off)."""
+    sim = dam_break_scene(dim=dim, spacing=spacing).build(device=device, wall_sums=wall_sums)
     for _ in range(5):
         sim.substep()
     solver, model, state = sim.solver, sim.model, sim.state
@@ -46,7 +56,7 @@ def test_wall_pressures_equal_brute_force(device, dim, spacing):
     solver.compute_density(state)
     solver.compute_accelerations(state)
     got = solver.boundary_pressures.numpy().astype(np.float64)
-    ref, near = reference_wall_pressures(
+    ref, near, weight = reference_wall_pressures(
         model.boundary_positions.numpy().astype(np.float64), state.positions.numpy().astype(np.float64),
         state.densities.numpy().astype(np.float64), state.pressures.numpy().astype(np.float64),
         model.coefficients.gravity.numpy()[0].astype(np.float64), model.support_radius, dim)
@@ -54,7 +64,15 @@ def test_wall_pressures_equal_brute_force(device, dim, spacing):
     assert not near.all()  # and most of the tank does not
     scale = ref.max()
     assert scale > 0.5 * 1000.0 * 9.81 * 0.2  # a fraction of the hydrostatic bottom pressure rho0 g H, Pa
-    np.testing.assert_allclose(got, ref, rtol=0.0, atol=1e-5 * scale)  # float32 sums against float64
+    bound = 0.0
+    if model.config.wall_fixed_point:
+        scales = fixed_point_scales(*model.wall_sum_reference)
+        with np.errstate(divide="ignore"):
+            bound = 0.5 * PAIRS * (1.0 / scales.pressure + ref / scales.weight) / weight
+        # no wider than float32's tolerance for most wall particles next to the fluid (the others: lattice pairs
+        # at h less a rounding)
+        assert (bound <= 1e-5 * scale).sum() > 0.5 * near.sum()
+    assert np.all(np.abs(got - ref) <= 1e-5 * scale + bound)  # float32 sums against float64
     assert np.all(got[~near] == 0.0)
     # a second pass gives the same pressures: the scatter's sums were cleared by the finishing pass
     solver.compute_accelerations(state)
