@@ -324,18 +324,19 @@ def test_usd_cache_carries_each_moving_colliders_transform(tmp_path):
     assert not UsdGeom.Xformable(stage.GetPrimAtPath("/World/Colliders/Tank")).GetOrderedXformOps()  # static
 
 
-def test_tank_in_uniform_translation_with_the_gather_wall_sums():
-    """The same Galilean check through the gather form of the wall extrapolation (WCSPH)."""
+@pytest.mark.parametrize("wall_sums", ["gather", "fixed_point"])
+def test_tank_in_uniform_translation_with_the_other_wall_sums(wall_sums):
+    """The same Galilean check through the gather and the fixed-point forms of the wall extrapolation (WCSPH)."""
     U = 0.5
-    sim = _tank(U, True).build(device="cpu", wall_sums="gather")
-    ref = _tank(U, False).build(device="cpu", wall_sums="gather")
+    sim = _tank(U, True).build(device="cpu", wall_sums=wall_sums)
+    ref = _tank(U, False).build(device="cpu", wall_sums=wall_sums)
     sim.advance(0.05)
     ref.advance(0.05)
     noise = np.abs(ref.velocities()).max()
     assert np.abs(sim.velocities() - np.array([U, 0.0])).max() <= 1.5 * noise + 1e-4
 
 
-@pytest.mark.parametrize("wall_sums", ["scatter", "gather"])
+@pytest.mark.parametrize("wall_sums", ["scatter", "gather", "fixed_point"])
 def test_wall_pressure_takes_the_walls_acceleration(wall_sums):
     """Adami et al. 2012 Eq. 27 with g - a_w: a tank accelerating downwards at g (its floor in free fall) gives its
     wall particles the plain Shepard average of the fluid's pressure, as walls at rest without gravity do, and not

@@ -362,16 +362,18 @@ FD_RTOL = 0.02
 @pytest.mark.parametrize("density,neighbour_list,wall_sums", [("continuity", False, None), ("summation", False, None),
                                                               ("continuity", True, None), ("summation", True, None),
                                                               ("continuity", False, "gather"),
-                                                              ("continuity", True, "gather")])
+                                                              ("continuity", True, "gather"),
+                                                              ("continuity", True, "fixed_point")])
 def test_tape_gradients_match_finite_differences(device, density, neighbour_list, wall_sums):
     """wp.Tape through 4 steps (one StepScratch each, dt in a device array) of a 64-particle tank with walls, viscosity
     and artificial viscosity: the directional derivatives of L = sum_i w_i . x_i + 10 sum_i |v_i|^2 (after the steps)
     along a random direction, w.r.t. initial positions, velocities, (continuity) densities, the external
     acceleration field, stiffness, kinematic viscosity, alpha and gravity, agree with float64-accumulated central differences
     of the float32 solver to FD_RTOL, with and without the per-step neighbour list, with the device's wall sums and
-    with the gather over the walls, with and without the list (eps per quantity below, chosen inside the plateau
-    between truncation and float32 round-off; the largest disagreement measured on the CPU is 0.55 %, summation
-    gravity)."""
+    with the gather over the walls, with and without the list, and with the fixed-point scatter (the gather runs in
+    its place under the tape; the finite differences see the scatter itself). eps per quantity below, chosen inside
+    the plateau between truncation and float32 round-off; the largest disagreement measured on the CPU is 0.55 %,
+    summation gravity."""
     sim = small_tank(device, density=density, kinematic_viscosity=1.0e-3, neighbour_list=neighbour_list,
                      wall_sums=wall_sums)
     model, solver = sim.model, sim.solver
