@@ -198,9 +198,10 @@ FIXED_POINT_SHARE_LIMIT = float(2**60)
 class FixedPointScales:
     """Steps per unit of the fixed-point wall sums: weight 2^52 h^dim (per 1/m^dim), pressure 2^48 h^dim / (rho0
     c0^2) (per Pa/m^dim), velocity 2^50 h^dim / c0 (per m/s/m^dim). A kernel value is at most a few / h^dim and a
-    particle has at most ~100 neighbours, so the sums fit an int64 for pressures up to ~40 rho0 c0^2 and speeds up
-    to ~40 c0 (far beyond what the divergence guard lets a run reach); their resolution keeps the Shepard average of
-    a wall particle at the edge of the fluid's support (weight ~1e-6 / h^dim) to float32's relative precision."""
+    particle has at most ~100 neighbours, so the sums fit an int64 for pressures up to ~100 rho0 c0^2 and speeds up
+    to ~25 c0 (beyond what the divergence guard lets a run reach); their resolution keeps the Shepard average of a
+    wall particle at the edge of the fluid's support (weight ~1e-6 / h^dim) to about 1e-6 of its value (a pressure of
+    0.005 rho0 c0^2, the hydrostatic one of a 1 m column at c0 = 20 m/s)."""
 
     weight: float
     pressure: float
