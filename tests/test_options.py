@@ -22,7 +22,7 @@ KEYWORDS = {"kernel", "density", "support_ratio", "state_equation", "clamp_negat
             "warm_start", "wall_pressure", "wall_hydrostatic_pressure", "free_surface_pressure", "density_diffusion", "wall_velocity", "neighbour_list", "neighbour_capacity",
             "neighbour_skin", "wall_artificial_viscosity", "wall_impact_pressure", "wall_sums", "gradient_cache",
             "max_particles", "allow_unstable", "clamp_policy", "surface_tension_model", "cpu_threads",
-            "chebyshev_spectral_radius", "fast_math"}
+            "chebyshev_spectral_radius", "fast_math", "rest_density_tolerance", "rest_max_iterations"}
 
 
 def test_the_flat_keywords_are_those_users_and_checkpoints_name():

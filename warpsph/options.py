@@ -222,6 +222,15 @@ class DFSPHOptions:
     min_iterations: int = 0
     #: most iterations of the constant-density solve
     max_iterations: int = 100
+    #: the constant-density solve's tolerance (fraction of rho0; at most density_tolerance) while the fluid is at
+    #: rest, i.e. while no fluid particle moves relative to the others faster than twice the rest speed 0.04
+    #: sqrt(|g| h) (``REST_SPEED_FACTOR``): there the solve's own corrections are the only motion. 5e-5 keeps a 2D
+    #: resting tank within 0.05 dx and 1e-3 sqrt(g H); in 3D it makes the tank noisier. None (default):
+    #: density_tolerance throughout (docs/physics.md#fluid-at-rest)
+    rest_density_tolerance: float | None = None
+    #: most iterations of the constant-density solve while the fluid is at rest (with ``rest_density_tolerance``;
+    #: at least max_iterations)
+    rest_max_iterations: int = 400
     #: least iterations of the divergence-free solve
     divergence_min_iterations: int = 1
     #: most iterations of the divergence-free solve
@@ -547,6 +556,13 @@ def _resolve_dfsph(o: DFSPHOptions) -> DFSPHOptions:
         hi = limits[hi_name] = check_positive_int(hi_name, getattr(o, hi_name), minimum=1)
         if lo > hi:
             raise ValueError(f"{lo_name} must not exceed {hi_name}; got {lo_name}={lo}, {hi_name}={hi}")
+    rest = o.rest_density_tolerance
+    if rest is not None:
+        rest = check_positive("rest_density_tolerance", rest, "(fraction of rho0)")
+        if rest >= 1.0:
+            raise ValueError(f"rest_density_tolerance is a fraction of rho0 and must lie in (0, 1), e.g. 5e-5; None: "
+                             f"density_tolerance at rest too; got {rest}")
+    rest_cap = check_positive_int("rest_max_iterations", o.rest_max_iterations, minimum=1)
     if o.gradient_cache is not None and not isinstance(o.gradient_cache, bool):
         raise ValueError(f"gradient_cache must be True, False or None (by device); got {o.gradient_cache!r}")
     radius = o.chebyshev_spectral_radius
@@ -555,6 +571,7 @@ def _resolve_dfsph(o: DFSPHOptions) -> DFSPHOptions:
                          f"radius, e.g. 0.9; 0: off); got {radius!r}")
     return DFSPHOptions(cfl=_check_time_step_factor("cfl", o.cfl),
                         force_factor=_check_time_step_factor("force_factor", o.force_factor), **tolerances, **limits,
+                        rest_density_tolerance=rest, rest_max_iterations=rest_cap,
                         divergence_solve=check_bool("divergence_solve", o.divergence_solve),
                         warm_start=check_bool("warm_start", o.warm_start), wall_pressure=o.wall_pressure,
                         wall_hydrostatic_pressure=check_bool("wall_hydrostatic_pressure",

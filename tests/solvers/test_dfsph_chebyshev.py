@@ -64,6 +64,8 @@ def test_off_builds_nothing_and_on_compiles_it(device):
     assert on.model.config.chebyshev is True
     assert on.solver.chebyshev_previous.shape == (on.fluid_count,)
     assert on.solver.chebyshev_weights.shape == (on.model.numerics.max_iterations + 1,)
+    rest = scene.build(device=device, solver="dfsph", chebyshev_spectral_radius=RADIUS, rest_density_tolerance=5e-5)
+    assert rest.solver.chebyshev_weights.shape == (rest.model.numerics.rest_max_iterations + 1,)  # 400 at rest
     wcsph = scene.build(device=device, chebyshev_spectral_radius=RADIUS)
     assert wcsph.model.config.chebyshev is False  # WCSPH has no density solve to accelerate
 

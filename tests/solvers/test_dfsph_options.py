@@ -90,3 +90,45 @@ def test_the_divergence_tolerance_sets_where_the_solve_stops():
     assert its[0] <= its[1] <= its[2] and its[2] > its[0], found
     assert errors[2] < errors[0], found
     assert np.all(np.isfinite(errors))
+
+
+def test_the_rest_tolerance_holds_while_the_fluid_rests_and_only_then():
+    """rest_density_tolerance: in the resting tank every constant-density solve stops at mean max(rho* - rho0, 0)
+    <= rest_density_tolerance rho0, with more iterations than without it (None: density_tolerance throughout); in a
+    flowing dam break a step takes density_tolerance, the same iterations and velocities as without it."""
+    rest, moving = 5e-5, 5e-4
+    runs = {}
+    for option in (rest, None):
+        sim = tank(density_tolerance=moving, rest_density_tolerance=option)
+        sim.advance(0.1)
+        stats = sim.solver_iterations()
+        runs[option] = (stats["density_iterations_total"] / sim.substeps, stats["density_error_kg_m3"])
+    assert runs[rest][1] <= rest * RHO0 * (1 + 1e-6) < runs[None][1], runs
+    assert runs[rest][0] > 2.0 * runs[None][0], runs
+    flowing = dam_break(density_tolerance=moving, rest_density_tolerance=None)
+    flowing.advance(0.05)
+    steps = []
+    carried = {k: a.numpy().copy() for k, a in flowing.solver.carried_arrays().items()}  # the warm starts
+    for option in (rest, None):
+        for k, a in flowing.solver.carried_arrays().items():
+            a.assign(carried[k])
+        flowing.model.numerics = flowing.model.numerics.replace(rest_density_tolerance=option)
+        out = flowing.state.clone()
+        before = flowing.solver_iterations()["density_iterations_total"]
+        flowing.solver.step(flowing.state.clone(), out, 1e-3)
+        steps.append((flowing.solver_iterations()["density_iterations_total"] - before, out.velocities.numpy()))
+    assert steps[0][0] == steps[1][0] > 0
+    np.testing.assert_array_equal(steps[0][1], steps[1][1])
+
+
+def test_rest_tolerance_values_are_checked():
+    """A rest tolerance outside (0, 1) or a cap below 1 is refused naming the keyword; one above density_tolerance
+    is used as density_tolerance."""
+    for bad in (0.0, -1e-5, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="rest_density_tolerance"):
+            ws.Numerics(solver="dfsph", rest_density_tolerance=bad).resolve(2)
+    with pytest.raises(ValueError, match="rest_max_iterations"):
+        ws.Numerics(solver="dfsph", rest_max_iterations=0).resolve(2)
+    loose = tank(density_tolerance=2e-5, rest_density_tolerance=5e-5)  # the tighter of the two holds at rest
+    loose.advance(0.02)
+    assert loose.solver_iterations()["density_error_kg_m3"] <= 2e-5 * RHO0 * (1 + 1e-6)

@@ -321,6 +321,8 @@ def _load_flow(sim, meta: dict, arrays: dict, path) -> None:
 #: with that value
 NUMERICS_BEFORE_THEY_EXISTED = (
     ("wall_sums", "scatter"),  # the walls were summed by the scatter on every device
+    ("rest_density_tolerance", None),  # DFSPH's density solve had one tolerance, at rest too
+    ("rest_max_iterations", 400),  # (unused without a rest tolerance)
     ("gradient_cache", False),  # DFSPH recomputed its gradients: the same values
     ("fast_math", False),  # the CUDA passes had IEEE division and square root
     ("wall_hydrostatic_pressure", False),  # DFSPH's walls had none

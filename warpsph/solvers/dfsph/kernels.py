@@ -24,6 +24,7 @@ from ...solver_config import SolverConfig
 from ...sph.time_step import criterion_magnitude
 from ...terms.base import TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
+from ...terms.wall_hydrostatic import REST_SPEED_FACTOR
 from ..integration import make_drift
 
 #: steps of the fixed-point residual per threshold eta (the mean error is resolved to eta / 2^20)
@@ -301,7 +302,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
         active: wp.array(dtype=wp.int32),  # (1,), 0: the step is a no-op
         stiffness: wp.array(dtype=wp.float32),  # out, k_i, (N,)
         residual_parts: wp.array(dtype=wp.int64),  # (RESIDUAL_PARTS,), atomic adds of e_i in steps of eta / 2^20
-        tolerance: float,  # kg/m^3: eta (density) or eta dt_reference (divergence), see residual_threshold
+        tolerance: wp.array(dtype=wp.float32),  # (1,), kg/m^3: eta (density) or eta dt_reference (divergence)
         cap: float,  # the largest e_i / eta added (residual_cap)
         gradients: wp.array2d(dtype=wp.vec3),  # grad W_ij per list entry (gradient cache), 1/m^(dim+1), or (0, 0)
         coefficients: CoefficientArrays,  # read by the terms' predicted-density hooks
@@ -343,7 +344,7 @@ def make_source_kernel(cfg: SolverConfig, divergence: bool):
                     else:
                         k_i = error * factors[i] / (step * rho_i)
         stiffness[i] = k_i
-        eta = residual_threshold(tolerance, step, wp.static(int(divergence)))  # the divergence pass's dt is dt_prev
+        eta = residual_threshold(tolerance[0], step, wp.static(int(divergence)))  # the divergence pass's dt: dt_prev
         steps = wp.min(error / eta, cap) * RESIDUAL_STEPS_PER_THRESHOLD
         if i < counted:
             wp.atomic_add(residual_parts, thread_index(nb, wp.tid()) % RESIDUAL_PARTS, wp.int64(steps + 0.5))
@@ -495,12 +496,12 @@ def chebyshev_stiffness(
 def solver_condition(
     residual_parts: wp.array(dtype=wp.int64),  # (RESIDUAL_PARTS,), sum_i e_i in steps of eta / 2^20; read, zeroed
     particle_count: int,
-    tolerance: float,  # kg/m^3 (density) or kg/m^3 (divergence: divided by dt_reference below)
+    tolerance: wp.array(dtype=wp.float32),  # (1,), kg/m^3 (density; divergence: divided by dt_reference below)
     dt_reference: wp.array(dtype=wp.float32),  # (1,), s: eta = tolerance / dt_reference when per_time != 0
     per_time: int,
     increment: int,  # 1 after a correction pass, 0 for the check before the first
     min_iterations: int,
-    max_iterations: int,
+    max_iterations: wp.array(dtype=wp.int32),  # (1,)
     active: wp.array(dtype=wp.int32),  # (1,)
     iterations: wp.array(dtype=wp.int32),  # (1,), corrections done in this solve
     average_error: wp.array(dtype=wp.float32),  # (1,), out: mean_i e_i of the last residual pass (active steps)
@@ -523,13 +524,13 @@ def solver_condition(
         return
     n = iterations[0] + increment
     iterations[0] = n
-    eta = residual_threshold(tolerance, dt_reference[0], per_time)
+    eta = residual_threshold(tolerance[0], dt_reference[0], per_time)
     average = float(wp.float64(residual_sum) * wp.float64(eta)
                     / (wp.float64(RESIDUAL_STEPS_PER_THRESHOLD) * wp.float64(particle_count)))
     if active[0] != 0:
         average_error[0] = average
     go = int(0)
-    if active[0] != 0 and n < max_iterations:
+    if active[0] != 0 and n < max_iterations[0]:
         if n < min_iterations or average > eta:
             go = 1
     keep_going[0] = go
@@ -537,6 +538,47 @@ def solver_condition(
         last[0] = n
         total[0] = total[0] + n
         most[0] = wp.max(most[0], n)
+
+
+@wp.kernel
+def flag_relative_motion(
+    velocities: wp.array(dtype=wp.vec3),  # m/s, (N,): v_n after the divergence solve
+    gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
+    h: float,  # m
+    moving: wp.array(dtype=wp.int64),  # (1,), in/out: set to 1 here, reset by rest_limits
+):
+    """moving[0] = 1 if some fluid particle moves relative to particle 0 faster than twice the rest speed u_rest =
+    REST_SPEED_FACTOR sqrt(|g| h) (``warpsph.terms.wall_hydrostatic``'s: two particles each within u_rest of a
+    common velocity). Relative velocities, so a fluid at rest in a uniformly moving frame is at rest; every write
+    stores the same 1."""
+    i = wp.tid()
+    spread = 2.0 * REST_SPEED_FACTOR * wp.sqrt(wp.length(gravity[0]) * h)
+    d = velocities[i] - velocities[0]
+    if wp.dot(d, d) > spread * spread:
+        if moving[0] == wp.int64(0):
+            moving[0] = wp.int64(1)
+
+
+@wp.kernel
+def rest_limits(
+    moving: wp.array(dtype=wp.int64),  # (1,), from flag_relative_motion (summed over the ranks); reset to 0 here
+    tolerance: float,  # kg/m^3, the solve's threshold in motion
+    rest_tolerance: float,  # kg/m^3, at rest
+    iterations: int,  # the iteration cap in motion
+    rest_iterations: int,  # at rest
+    threshold: wp.array(dtype=wp.float32),  # (1,), out: kg/m^3, this step's threshold
+    cap: wp.array(dtype=wp.int32),  # (1,), out: this step's iteration cap
+):
+    """The constant-density solve's threshold and iteration cap of this step: the rest values while no fluid
+    particle moves relative to the others faster than the rest speed, else the ones in motion. At rest the solve's
+    own corrections, of order eta h / dt, are the only motion (docs/physics.md#fluid-at-rest)."""
+    if moving[0] == wp.int64(0):
+        threshold[0] = rest_tolerance
+        cap[0] = rest_iterations
+    else:
+        threshold[0] = tolerance
+        cap[0] = iterations
+    moving[0] = wp.int64(0)
 
 
 @wp.kernel

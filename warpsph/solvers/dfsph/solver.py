@@ -98,6 +98,7 @@ from .kernels import (
     SOURCE_SPLIT,
     chebyshev_stiffness,
     chebyshev_weights,
+    flag_relative_motion,
     make_correction_kernel,
     make_density_factor_kernel,
     make_drift_kernel,
@@ -105,6 +106,7 @@ from .kernels import (
     make_source_kernel,
     predict_velocity,
     residual_cap,
+    rest_limits,
     solver_condition,
     step_activity_clock,
     step_activity_fixed,
@@ -157,8 +159,8 @@ class DFSPHSolver(Solver):
             (0, 0)
         chebyshev_previous: wp.array(float32, (N,) or (0,)), m^(dim+2) / (kg s): the Chebyshev-accelerated k_i of the
             density solve's last correction (``Numerics.chebyshev_spectral_radius`` > 0; empty when off)
-        chebyshev_weights: wp.array(float32, (max_iterations + 1,) or (0,)), dimensionless: omega of each correction
-            of a density solve (``kernels.chebyshev_weights``; empty when off)
+        chebyshev_weights: wp.array(float32, (density_iteration_cap + 1,) or (0,)), dimensionless: omega of each
+            correction of a density solve (``kernels.chebyshev_weights``; empty when off)
         max_speed, max_acceleration: wp.array(float32, (1,)), m/s and m/s^2, for the time step
         fields: the ``TermFields`` the terms' pre-passes write before phase 5 (arrays of N, or empty)
     Iteration statistics (device int32 / float32 arrays of one element; host views below):
@@ -208,6 +210,11 @@ class DFSPHSolver(Solver):
         self._residual_parts = zeros(RESIDUAL_PARTS, wp.int64)  # fixed point: steps of eta / 2^20, partial sums
         self._residual_cap = residual_cap(N)
         self._keep_going = zeros(1, wp.int32)
+        # each solve's stop threshold (kg/m^3) and iteration cap, read on the device: the density solve's change at
+        # rest (Numerics.rest_density_tolerance)
+        self._limits = {name: (zeros(1, wp.float32), zeros(1, wp.int32)) for name in ("density", "divergence")}
+        self._limit_values = {}
+        self._moving = zeros(1, wp.int64)  # 1 while some fluid particle moves (flag_relative_motion)
         self._iterations = zeros(1, wp.int32)  # corrections of the solve in progress
         for name in ("density", "divergence"):
             setattr(self, f"{name}_iterations", zeros(1, wp.int32))
@@ -248,7 +255,8 @@ class DFSPHSolver(Solver):
         # of the last correction per particle, and the weights omega per correction of a solve
         self.chebyshev_previous = zeros(N if cfg.chebyshev else 0, wp.float32)
         self.chebyshev_weights = wp.array(
-            chebyshev_weights(n.chebyshev_spectral_radius, CHEBYSHEV_DELAY, n.max_iterations + 1) if cfg.chebyshev
+            chebyshev_weights(n.chebyshev_spectral_radius, CHEBYSHEV_DELAY, self.density_iteration_cap(n) + 1)
+            if cfg.chebyshev
             else [], dtype=wp.float32, device=device)
 
     grid = property(lambda self: self.search.grid)
@@ -315,6 +323,48 @@ class DFSPHSolver(Solver):
         if self.exchange is not None:  # the ghosts' summation density, from their owners
             self.exchange.ghosts(state.densities)
 
+    @staticmethod
+    def density_iteration_cap(n) -> int:
+        """The most corrections a constant-density solve of numerics ``n`` can take: max_iterations, or with
+        ``rest_density_tolerance`` the larger of it and rest_max_iterations."""
+        if n.rest_density_tolerance is None:
+            return int(n.max_iterations)
+        return max(int(n.max_iterations), int(n.rest_max_iterations))
+
+    def _fixed_limits(self, name: str, threshold: float, cap: int) -> tuple:
+        """The device arrays (threshold kg/m^3 float32 (1,), iteration cap int32 (1,)) that solve ``name`` reads,
+        refilled only when the numerics change them (a fill inside a graph capture replays harmlessly)."""
+        arrays = self._limits[name]
+        if self._limit_values.get(name) != (threshold, cap):
+            arrays[0].fill_(threshold)
+            arrays[1].fill_(cap)
+            self._limit_values[name] = (threshold, cap)
+        return arrays
+
+    def _flag_motion(self, n, velocities: wp.array, particle_count: int) -> None:
+        """With ``rest_density_tolerance``: flags whether some particle of ``velocities`` (m/s, (N,): v_n after the
+        divergence solve) moves relative to the others (``kernels.flag_relative_motion``), for ``_density_limits``."""
+        if n.rest_density_tolerance is not None and particle_count > 0:
+            m = self.model
+            self._launches.launch(flag_relative_motion, particle_count,
+                                  [velocities, m.coefficients.gravity, m.support_radius, self._moving])
+
+    def _density_limits(self, n) -> tuple:
+        """The constant-density solve's (threshold, cap) arrays of this step: with ``rest_density_tolerance``, the
+        rest values while the fluid is at rest (``_flag_motion``, ``kernels.rest_limits``), else density_tolerance
+        and max_iterations."""
+        m = self.model
+        if n.rest_density_tolerance is None:
+            return self._fixed_limits("density", n.density_tolerance * m.rest_density, n.max_iterations)
+        arrays = self._limits["density"]
+        self._limit_values.pop("density", None)
+        if self.exchange is not None:  # moving anywhere is moving everywhere: one threshold for every rank
+            self.exchange.residual(self._moving)
+        self._launches.launch(rest_limits, 1, [self._moving, n.density_tolerance * m.rest_density,
+                                               min(n.rest_density_tolerance, n.density_tolerance) * m.rest_density,
+                                               n.max_iterations, self.density_iteration_cap(n), *arrays])
+        return arrays
+
     def _solve(self, state: State, velocities: wp.array, divergence: bool, dt_array: wp.array,
                step_dt: wp.array | None = None) -> None:
         """Algorithm 2 (divergence) or 3 (density) on ``velocities`` in place, on the grid/density/factor of
@@ -330,15 +380,16 @@ class DFSPHSolver(Solver):
         iterations = self._iterations
         if divergence:
             kernel, totals, last = self._divergence_source_kernel, self.divergence_totals, self.divergence_iterations
-            tolerance, per_time = n.divergence_tolerance * m.rest_density, 1
-            lo, hi = n.divergence_min_iterations, n.divergence_max_iterations
+            per_time, lo = 1, n.divergence_min_iterations
+            tolerance, hi = self._fixed_limits("divergence", n.divergence_tolerance * m.rest_density,
+                                               n.divergence_max_iterations)
             error, total, most = self.divergence_error, self.divergence_iterations_total, self.divergence_iterations_most
             dt_source = self._dt_previous  # D rho/Dt needs no dt; eta = tol rho0 / dt uses the last step's
             warm_dt = dt_source  # ratio 1
         else:
             kernel, totals, last = self._density_source_kernel, self.density_totals, self.density_iterations
-            tolerance, per_time = n.density_tolerance * m.rest_density, 0
-            lo, hi = n.min_iterations, n.max_iterations
+            per_time, lo = 0, n.min_iterations
+            tolerance, hi = self._density_limits(n)
             error, total, most = self.density_error, self.density_iterations_total, self.density_iterations_most
             dt_source = dt_array  # the solve's time horizon
             warm_dt = step_dt if step_dt is not None else dt_array  # the step's length, for the warm-start ratio
@@ -470,6 +521,7 @@ class DFSPHSolver(Solver):
                                state_in.densities, self.walls, m.gradient_scale, m.rest_density, c.device_struct,
                                m.speed_of_sound, self.external_accelerations, self.accelerations, self.max_speed,
                                self.max_acceleration, self.fields], split=NONPRESSURE_SPLIT)
+        self._flag_motion(n, velocities, N)  # whether the fluid is at rest, for the density solve's tolerance
         # 6: time step
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
