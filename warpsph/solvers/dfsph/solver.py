@@ -33,7 +33,9 @@ walls are Akinci et al. 2012 particles of mass Psi_b = rho0 V_b at rest. Per ste
   7. predicted velocity v* = v + dt a_nonpressure (Alg. 1)
   8. constant-density solver (Alg. 3) on v*, warm-started: rho*_i = rho_i + dt D rho_i/Dt (Eq. 11),
      kappa_i = (1/dt^2) max(rho*_i - rho0, 0) alpha_i (Eq. 12), v* corrected as in 4 (Eq. 13), until
-     mean_i max(rho*_i - rho0, 0) <= density_tolerance rho0 (and at least min_iterations)
+     mean_i max(rho*_i - rho0, 0) <= density_tolerance rho0 (and at least min_iterations; with
+     ``rest_density_tolerance``, that tolerance and ``rest_max_iterations`` while the fluid is at rest: no particle
+     moving relative to the others faster than twice the rest speed, flagged after phase 5)
      (dt here is the solve's horizon from 6: the step before the viscous criterion and before the clipping to the
      frame's end. A step clipped short to hit a frame's end, or limited by the viscous criterion far below the
      incompressible step, removes only its share dt_step / dt of the compression instead of all of it with a
