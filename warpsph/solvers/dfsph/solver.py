@@ -216,6 +216,9 @@ class DFSPHSolver(Solver):
         # rest (Numerics.rest_density_tolerance)
         self._limits = {name: (zeros(1, wp.float32), zeros(1, wp.int32)) for name in ("density", "divergence")}
         self._limit_values = {}
+        # filled here, outside any graph capture, so that every captured substep finds them set
+        self._fixed_limits("divergence", n.divergence_tolerance * model.rest_density, n.divergence_max_iterations)
+        self._fixed_limits("density", n.density_tolerance * model.rest_density, n.max_iterations)
         self._moving = zeros(1, wp.int64)  # 1 while some fluid particle moves (flag_relative_motion)
         self._iterations = zeros(1, wp.int32)  # corrections of the solve in progress
         for name in ("density", "divergence"):
@@ -335,7 +338,8 @@ class DFSPHSolver(Solver):
 
     def _fixed_limits(self, name: str, threshold: float, cap: int) -> tuple:
         """The device arrays (threshold kg/m^3 float32 (1,), iteration cap int32 (1,)) that solve ``name`` reads,
-        refilled only when the numerics change them (a fill inside a graph capture replays harmlessly)."""
+        filled at construction and again only when the numerics change them (inside a graph capture the fill becomes
+        a node of that graph)."""
         arrays = self._limits[name]
         if self._limit_values.get(name) != (threshold, cap):
             arrays[0].fill_(threshold)
