@@ -10,19 +10,19 @@ G = 9.81
 RHO0 = 1000.0
 
 
-def tank(**numerics):
+def tank(device="cpu", **numerics):
     """A 2D tank 0.2 m wide holding 0.1 m of water at rest (dx = 1 cm)."""
     s = ws.Scene(dim=2, spacing=0.01)
     s.add_tank((0.0, 0.0), (0.2, 0.2))
     s.add_fluid_block((0.0, 0.0), (0.2, 0.1))
-    return s.build(device="cpu", solver="dfsph", **numerics)
+    return s.build(device=device, solver="dfsph", **numerics)
 
 
-def dam_break(**numerics):
+def dam_break(device="cpu", **numerics):
     s = ws.Scene(dim=2, spacing=0.01)
     s.add_tank((0.0, 0.0), (0.4, 0.3))
     s.add_fluid_block((0.0, 0.0), (0.1, 0.2))
-    return s.build(device="cpu", solver="dfsph", **numerics)
+    return s.build(device=device, solver="dfsph", **numerics)
 
 
 def test_without_the_divergence_solve_it_never_iterates():
@@ -92,20 +92,21 @@ def test_the_divergence_tolerance_sets_where_the_solve_stops():
     assert np.all(np.isfinite(errors))
 
 
-def test_the_rest_tolerance_holds_while_the_fluid_rests_and_only_then():
+def test_the_rest_tolerance_holds_while_the_fluid_rests_and_only_then(device):
     """rest_density_tolerance: in the resting tank every constant-density solve stops at mean max(rho* - rho0, 0)
     <= rest_density_tolerance rho0, with more iterations than without it (None: density_tolerance throughout); in a
-    flowing dam break a step takes density_tolerance, the same iterations and velocities as without it."""
+    flowing dam break a step takes density_tolerance, the same iterations and velocities as without it; on every
+    device."""
     rest, moving = 5e-5, 5e-4
     runs = {}
     for option in (rest, None):
-        sim = tank(density_tolerance=moving, rest_density_tolerance=option)
+        sim = tank(device, density_tolerance=moving, rest_density_tolerance=option)
         sim.advance(0.1)
         stats = sim.solver_iterations()
         runs[option] = (stats["density_iterations_total"] / sim.substeps, stats["density_error_kg_m3"])
     assert runs[rest][1] <= rest * RHO0 * (1 + 1e-6) < runs[None][1], runs
     assert runs[rest][0] > 2.0 * runs[None][0], runs
-    flowing = dam_break(density_tolerance=moving, rest_density_tolerance=None)
+    flowing = dam_break(device, density_tolerance=moving, rest_density_tolerance=None)
     flowing.advance(0.05)
     steps = []
     carried = {k: a.numpy().copy() for k, a in flowing.solver.carried_arrays().items()}  # the warm starts

@@ -570,7 +570,8 @@ def rest_limits(
     cap: wp.array(dtype=wp.int32),  # (1,), out: this step's iteration cap
 ):
     """The constant-density solve's threshold and iteration cap of this step: the rest values while no fluid
-    particle moves relative to the others faster than the rest speed, else the ones in motion. At rest the solve's
+    particle moves relative to particle 0 faster than twice the rest speed (``flag_relative_motion``), else the ones
+    in motion. At rest the solve's
     own corrections, of order eta h / dt, are the only motion (docs/physics.md#fluid-at-rest)."""
     if moving[0] == wp.int64(0):
         threshold[0] = rest_tolerance
