@@ -399,3 +399,62 @@ def test_frame_end_time_is_exact(device):
     assert abs(sim2.time - 3.0 / 30.0) < 1e-12
     sim2.advance_to(0.25)
     assert sim2.time == 0.25
+
+
+def tank_simulation(device, **numerics):
+    scene = ws.Scene(dim=2, spacing=0.005)
+    scene.add_tank((0.0, 0.0), (0.05, 0.05))
+    scene.add_fluid_block((0.0, 0.0), (0.05, 0.025), velocity=(0.3, 0.0))
+    return scene.build(device=device, **numerics)
+
+
+def test_clocked_step_takes_the_cfl_step_and_lands_on_the_end_time(device):
+    """With continuity density the kick computes the CFL step and the continuity pass advances the clock: the
+    recorded step is the criteria's (Monaghan 1992) from this substep's largest speed and acceleration, the kick moves
+    the particles by it as a fixed step of that size does, and a step clipped to the end time lands on it exactly."""
+    sim = tank_simulation(device)
+    solver, m, n = sim.solver, sim.model, sim.model.numerics
+    clock = ws.Clock(device)
+    clock.set_end_time(1.0)
+    start = sim.state
+    clocked, fixed = start.clone(), start.clone()
+    solver.step(start, clocked, None, clock=clock)
+    v_max = float(solver.max_speed.numpy()[0])
+    a_max = float(solver.max_acceleration.numpy()[0])
+    length, c0 = m.smoothing_length, m.speed_of_sound
+    expected = min(n.cfl * length / (c0 + v_max), n.max_dt, n.force_factor * math.sqrt(length / a_max))
+    dt = float(clock.dt.numpy()[0])
+    assert float(clock.cfl_dt.numpy()[0]) == dt == pytest.approx(expected, rel=1e-6)
+    assert int(clock.substeps.numpy()[0]) == 1 and int(clock.running.numpy()[0]) == 1
+    assert clock.time.numpy()[0] == np.float64(np.float32(dt))
+    solver.step(start, fixed, dt)
+    np.testing.assert_array_equal(fixed.positions.numpy(), clocked.positions.numpy())
+    np.testing.assert_array_equal(fixed.densities.numpy(), clocked.densities.numpy())
+    # 1.5 steps before the end: half of what remains (two even steps, not a step and a sliver), then the rest
+    t = float(clock.time.numpy()[0])
+    end = t + 1.5 * dt
+    clock.set_end_time(end)
+    solver.step(clocked, fixed, None, clock=clock)
+    assert float(clock.dt.numpy()[0]) == pytest.approx(0.75 * dt, rel=1e-6)
+    solver.step(fixed, clocked, None, clock=clock)
+    assert clock.time.numpy()[0] == end and int(clock.running.numpy()[0]) == 0
+    assert int(clock.substeps.numpy()[0]) == 3
+    solver.step(clocked, fixed, None, clock=clock)  # at the end time: no step
+    assert float(clock.dt.numpy()[0]) == 0.0 and int(clock.substeps.numpy()[0]) == 3
+    np.testing.assert_array_equal(fixed.positions.numpy(), clocked.positions.numpy())
+
+
+@pytest.mark.parametrize("neighbour_list", [True, False])
+def test_continuity_density_pressures_follow_the_state_equation(device, neighbour_list):
+    """p_i = B ((rho_i / rho0)^7 - 1) (Becker & Teschner 2007, Eq. 6) of the integrated densities, whether the state
+    equation runs in the neighbour list's gather launch or in a pass of its own."""
+    sim = tank_simulation(device, neighbour_list=neighbour_list)
+    sim.advance(0.01)
+    state, m = sim.state, sim.model
+    state.pressures.zero_()
+    sim.solver.compute_density(state)
+    rho = state.densities.numpy().astype(np.float64)
+    b = float(m.coefficients.stiffness.numpy()[0])
+    expected = b * ((rho / m.rest_density) ** 7 - 1.0)
+    assert np.abs(rho - m.rest_density).max() > 0.1  # the column is compressed: the pressures are not all zero
+    np.testing.assert_allclose(state.pressures.numpy(), expected, rtol=1e-4, atol=1e-4 * np.abs(expected).max())

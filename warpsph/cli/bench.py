@@ -223,15 +223,18 @@ def free_memory(device) -> int | None:
 
 
 def time_graph(sim, timer: DeviceTimer, repeats: int) -> dict:
-    """Two substeps captured in one graph (``wp.ScopedCapture``; the States ping-pong back to where they started) and
-    timed by replay: launch overhead out, and proof that a substep holds no host synchronisation (a capture fails on
-    one). Reordering is off while captured (its host-side counter would change the parity of the swaps)."""
+    """Two clocked substeps captured in one graph (``wp.ScopedCapture``; the States ping-pong back to where they
+    started) and timed by replay: launch overhead out, and proof that a substep holds no host synchronisation (a
+    capture fails on one). The clock's end time is set once, outside the graph, as a run's frame graphs replay their
+    substeps against the frame's end. Reordering is off while captured (its host-side counter would change the parity
+    of the swaps)."""
     every = sim.reorder_every
     sim.reorder_every = 0
     try:
+        sim.clock.set_end_time(math.inf)
         with wp.ScopedCapture(device=sim.model.device) as capture:
-            sim.substep()
-            sim.substep()
+            sim._clocked_substep()
+            sim._clocked_substep()
         graph = capture.graph
         wp.capture_launch(graph)  # warm replay
         ms = summarise(timer.times(lambda: wp.capture_launch(graph), repeats))
@@ -251,12 +254,13 @@ def kernel_table(sim, substeps: int) -> list[dict]:
     completion), the grid build timed apart."""
     device = wp.get_device(sim.model.device)
     grid = sim.solver.search.grid
+    sim.clock.set_end_time(math.inf)  # once, as a run's frame does: the rows are the substeps' own launches
     if device.is_cuda:
         wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
     try:
         with recording_launches() as log:
             for _ in range(substeps):
-                sim.substep()
+                sim._clocked_substep()
     finally:
         results = wp.timing_end() if device.is_cuda else []
     rows = {}
@@ -352,7 +356,8 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
     if advance > 0.0:
         sim.advance(advance)
     row["timed_from_s"] = float(sim.time)  # simulated time at the first timed substep
-    step = summarise(timer.times(sim.substep, repeats))
+    sim.clock.set_end_time(math.inf)  # once, as a run's frame does: the timed substeps are its clocked substeps
+    step = summarise(timer.times(sim._clocked_substep, repeats))
     row.update({f"substep_{k}": v for k, v in step.items()})
     row["particle_steps_per_s"] = sim.fluid_count / (step["mean_ms"] * 1e-3)  # the mean: rebuild steps included
     phase_repeats = max(3, repeats // 2)
@@ -407,8 +412,9 @@ def measure(n: int, variant: str, support_ratio, device, repeats: int, warmup: i
     # timings drift by tens of per cent between runs; neighbours in time do not). Total over total, so a Verlet
     # list's rebuild steps count
     ours, theirs = [], []
+    sim.clock.set_end_time(math.inf)
     for _ in range(repeats):
-        ours += timer.times(sim.substep, 1)
+        ours += timer.times(sim._clocked_substep, 1)
         theirs += timer.times(ex.all, 1)
     row["ratio_interleaved"] = sum(ours) / sum(theirs)
     # the example's grid + density + accelerations against ours: grid + (summation density or the state equation)

@@ -514,14 +514,18 @@ class NeighbourList:
             total += 4 * (self.skin_capacity + 2) * n + 12 * n + 4
         return total
 
-    def build(self, fluid_grid: wp.uint64, positions: wp.array) -> None:
+    def build(self, fluid_grid: wp.uint64, positions: wp.array, gather: tuple | None = None) -> None:
         """Fills the list from ``fluid_grid`` (built on ``positions``, m) and the walls' grid.
-        ``overflow`` is not reset here: it keeps the largest count that did not fit until ``overflow.zero_()``."""
+        ``overflow`` is not reset here: it keeps the largest count that did not fit until ``overflow.zero_()``.
+        ``gather``: (kernel, extra inputs) to launch instead of ``gather_sorted_positions``, a kernel taking its three
+        arguments first and doing what it does, plus a per-particle pass of its own (so that a solver saves that
+        pass's launch; off any tape, like the list's own launches); None: the plain gather."""
         n = self._count = positions.shape[0]
         # no launch here is recorded on a wp.Tape (taped=False): the list is integer data the backward pass reads as
         # the forward left it (one list per StepScratch)
         launch = self._launches.launch
-        launch(gather_sorted_positions, n, [fluid_grid, positions, self.sorted_positions], taped=False)
+        kernel, extra = gather or (gather_sorted_positions, ())
+        launch(kernel, n, [fluid_grid, positions, self.sorted_positions, *extra], taped=False)
         grids = [fluid_grid, self.sorted_positions, self._boundary_grid, self.sorted_boundary_positions,
                  *self.grid_dims]
         if self.skin <= 0.0:

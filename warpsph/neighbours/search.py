@@ -32,11 +32,14 @@ class NeighbourSearch:
         self.loop_args = make_neighbours(self.grid.id, model, self.neighbour_list)
         self._walls_move = model.moving is not None
 
-    def build(self, positions) -> None:
+    def build(self, positions, gather=None) -> None:
         """The grid (and the list) on ``positions`` (wp.array(vec3, (N,)), m); where solids move, the list rescans the
-        walls' grid as the solids' last update left it (``warpsph.boundary.moving``)."""
+        walls' grid as the solids' last update left it (``warpsph.boundary.moving``). ``gather``: the list's
+        ``NeighbourList.build`` argument (a per-particle pass fused into its first launch); only with the list."""
         self.grid.build(positions)
         if self.neighbour_list is not None:
             if self._walls_move:
                 self.neighbour_list.refresh_walls()
-            self.neighbour_list.build(self.grid.id, positions)
+            self.neighbour_list.build(self.grid.id, positions, gather)
+        elif gather is not None:
+            raise ValueError("NeighbourSearch.build: gather needs the neighbour list")

@@ -5,7 +5,10 @@ CFL criteria (Monaghan 1992; Morris et al. 1997, Eqs. 10-11), with l = h/2 the s
     dt_f = force_factor * sqrt(l / |a|max)  force criterion
     dt_nu = viscous_factor * l^2 / nu       viscous criterion (only when physical viscosity is on)
 dt = min(dt_v, dt_f, dt_nu, max_dt), then clipped so that the clock's end time is hit exactly (``advance_clock``,
-shared with the DFSPH time step in ``warpsph.solvers.dfsph``).
+shared with the DFSPH time step in ``warpsph.solvers.dfsph``). The pieces are functions so that a step may spread
+them over the kernels it launches anyway: WCSPH with continuity density computes dt in every thread of its kick
+(``cfl_step``, ``clipped_step``; thread 0 ``record_step``s it) and advances the time in thread 0 of its continuity
+pass (``advance_clock_time``), which saves the one-thread launch.
 """
 
 from __future__ import annotations
@@ -13,7 +16,6 @@ from __future__ import annotations
 import functools
 
 import warp as wp
-
 
 #: the largest float32: what a non-finite speed or acceleration counts as in the time-step criteria
 FLOAT32_MAX = 3.4028234663852886e38
@@ -30,15 +32,10 @@ def criterion_magnitude(value: float) -> float:
 
 
 @wp.func
-def advance_clock(dt: float, end_time: wp.array(dtype=wp.float64), time: wp.array(dtype=wp.float64),
-                  dt_out: wp.array(dtype=wp.float32), cfl_dt_out: wp.array(dtype=wp.float32),
-                  substeps: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
-    """Records the CFL step ``dt`` (s) in ``cfl_dt_out``, clips it so that ``end_time`` is hit exactly (two even steps
-    instead of a long one and a sliver), writes the clipped step to ``dt_out`` (0 once end_time is reached), advances
-    ``time``, counts the substep and sets ``running`` (1 while time < end_time: the ``wp.capture_while`` condition)."""
-    cfl_dt_out[0] = dt
-    t = time[0]
-    remaining = end_time[0] - t
+def clipped_step(dt: float, end_time: wp.float64, time: wp.float64) -> wp.float64:
+    """The CFL step ``dt`` (s) clipped so that ``end_time`` is hit exactly from ``time`` (s): two even steps instead of
+    a long one and a sliver; 0 once end_time is reached."""
+    remaining = end_time - time
     step = wp.float64(dt)
     if remaining <= wp.float64(0.0):
         step = wp.float64(0.0)
@@ -46,18 +43,76 @@ def advance_clock(dt: float, end_time: wp.array(dtype=wp.float64), time: wp.arra
         step = remaining
     elif step > wp.float64(0.5) * remaining:
         step = wp.float64(0.5) * remaining
+    return step
+
+
+@wp.func
+def record_step(dt: float, step: wp.float64, dt_out: wp.array(dtype=wp.float32),
+                cfl_dt_out: wp.array(dtype=wp.float32), substeps: wp.array(dtype=wp.int32)):
+    """Records the CFL step ``dt`` (s) in ``cfl_dt_out`` and the clipped ``step`` (s) in ``dt_out``, and counts the
+    substep if it moves time on."""
+    cfl_dt_out[0] = dt
     if step > wp.float64(0.0):
         substeps[0] = substeps[0] + 1
-        if step == remaining:
+    dt_out[0] = wp.float32(step)
+
+
+@wp.func
+def advance_clock_time(step: wp.float64, end_time: wp.array(dtype=wp.float64), time: wp.array(dtype=wp.float64),
+                 running: wp.array(dtype=wp.int32)):
+    """time += ``step`` (s; landing on end_time exactly when the step is what remained) and ``running`` = 1 while
+    time < end_time (the ``wp.capture_while`` condition)."""
+    t = time[0]
+    if step > wp.float64(0.0):
+        if step == end_time[0] - t:
             time[0] = end_time[0]
         else:
             time[0] = t + step
-    dt_out[0] = wp.float32(step)
     running[0] = wp.where(time[0] < end_time[0], 1, 0)
+
+
+@wp.func
+def advance_clock(dt: float, end_time: wp.array(dtype=wp.float64), time: wp.array(dtype=wp.float64),
+                  dt_out: wp.array(dtype=wp.float32), cfl_dt_out: wp.array(dtype=wp.float32),
+                  substeps: wp.array(dtype=wp.int32), running: wp.array(dtype=wp.int32)):
+    """Records the CFL step ``dt`` (s) in ``cfl_dt_out``, clips it so that ``end_time`` is hit exactly
+    (``clipped_step``), writes the clipped step to ``dt_out``, advances ``time``, counts the substep and sets
+    ``running`` (1 while time < end_time: the ``wp.capture_while`` condition). One thread."""
+    step = clipped_step(dt, end_time[0], time[0])
+    record_step(dt, step, dt_out, cfl_dt_out, substeps)
+    advance_clock_time(step, end_time, time, running)
+
+
+@functools.cache
+def make_cfl_step(viscous_criterion: bool):
+    """The wp.func ``cfl_step(max_speed, max_acceleration, smoothing_length, c0, kinematic_viscosity, cfl, force_factor,
+    viscous_factor, max_dt) -> dt`` (s) of the criteria above, from the (1,) arrays of the largest speed (m/s),
+    acceleration (m/s^2) and kinematic viscosity (m^2/s); the viscous criterion only with ``viscous_criterion``."""
+
+    @wp.func
+    def cfl_step(max_speed: wp.array(dtype=wp.float32), max_acceleration: wp.array(dtype=wp.float32),
+                 smoothing_length: float,
+                 c0: float, kinematic_viscosity: wp.array(dtype=wp.float32), cfl: float, force_factor: float,
+                 viscous_factor: float, max_dt: float) -> float:
+        dt = wp.min(cfl * smoothing_length / (c0 + max_speed[0]), max_dt)
+        a = max_acceleration[0]
+        if a > 0.0:
+            dt = wp.min(dt, force_factor * wp.sqrt(smoothing_length / a))
+        if wp.static(viscous_criterion):
+            nu = kinematic_viscosity[0]
+            if nu > 0.0:
+                dt = wp.min(dt, viscous_factor * smoothing_length * smoothing_length / nu)
+        return dt
+
+    return cfl_step
 
 
 @functools.cache
 def make_time_step_kernel(viscous_criterion: bool):
+    """The WCSPH time step as a kernel of one thread: ``make_cfl_step``'s dt, then ``advance_clock``. (With
+    continuity density the WCSPH step computes it in its kick instead: ``warpsph.solvers.wcsph.kernels``.)"""
+    cfl_step = make_cfl_step(viscous_criterion)
+
     @wp.kernel(module="unique")
     def cfl_time_step(
         max_speed: wp.array(dtype=wp.float32),  # (1,), m/s
@@ -76,14 +131,8 @@ def make_time_step_kernel(viscous_criterion: bool):
         substeps: wp.array(dtype=wp.int32),  # (1,)
         running: wp.array(dtype=wp.int32),  # (1,), out: 1 while time < end_time after this step
     ):
-        dt = wp.min(cfl * l / (c0 + max_speed[0]), max_dt)
-        a = max_acceleration[0]
-        if a > 0.0:
-            dt = wp.min(dt, force_factor * wp.sqrt(l / a))
-        if wp.static(viscous_criterion):
-            nu = kinematic_viscosity[0]
-            if nu > 0.0:
-                dt = wp.min(dt, viscous_factor * l * l / nu)
+        dt = wp.static(cfl_step)(max_speed, max_acceleration, l, c0, kinematic_viscosity, cfl, force_factor,
+                                 viscous_factor, max_dt)
         advance_clock(dt, end_time, time, dt_out, cfl_dt_out, substeps, running)
 
     return cfl_time_step

@@ -23,7 +23,7 @@ from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_
 from ...solver_config import SolverConfig
 from ...sph.compensated import add_scalar_with_carry
 from ...sph.state_equations import pressure_function
-from ...sph.time_step import criterion_magnitude
+from ...sph.time_step import advance_clock_time, clipped_step, criterion_magnitude, make_cfl_step, record_step
 from ...terms.base import TermContext, TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
 from ..integration import make_drift
@@ -132,6 +132,33 @@ def make_pressure_kernel(cfg: SolverConfig):
         pressures[i] = p
 
     return pressure_pass
+
+
+@functools.cache
+def make_sorted_positions_pressure_kernel(cfg: SolverConfig):
+    """The neighbour list's gather of the grid's points in cell order (``NeighbourList.build``'s ``gather``) with
+    ``make_pressure_kernel``'s p_i = EOS(rho_i) fused in: one launch for both, per particle."""
+    eos = pressure_function(cfg.state_equation)
+
+    @cfg.pass_kernel(enable_backward=False)
+    def sorted_positions_and_pressures(
+        grid: wp.uint64,  # the fluid grid, built on ``positions``
+        positions: wp.array(dtype=wp.vec3),  # m, (N,)
+        sorted_positions: wp.array(dtype=wp.vec3),  # out, m, (N,): positions in the grid's cell order
+        densities: wp.array(dtype=wp.float32),  # kg/m^3, (N,)
+        rest_density: float,  # kg/m^3
+        stiffness: wp.array(dtype=wp.float32),  # (1,) k or B
+        pressures: wp.array(dtype=wp.float32),  # out, Pa, (N,)
+    ):
+        k = wp.tid()
+        i = wp.hash_grid_point_id(grid, k)
+        sorted_positions[k] = positions[i]
+        p = eos(densities[i], rest_density, stiffness[0])
+        if wp.static(cfg.clamp_negative_pressure):
+            p = wp.max(p, 0.0)
+        pressures[i] = p
+
+    return sorted_positions_and_pressures
 
 
 @functools.cache
@@ -256,9 +283,15 @@ def make_integrate_kernel(cfg: SolverConfig):
     axes, where the wrapped position already lies in the box). With continuity density the drift (and so the clamp)
     happens in the continuity pass, which cannot change a particle's velocity (its neighbours read it there); the
     velocity out of the tank of a particle the clamp put on a wall face is removed here at the next kick instead
-    (without that it kept driving into the wall and was clamped again at every step)."""
+    (without that it kept driving into the wall and was clamped again at every step).
+
+    ``clocked`` = 1 (continuity density, a clocked step off any tape): the kick computes the time step itself,
+    every thread the same dt from the largest speed and acceleration (``warpsph.sph.time_step.cfl_step``) clipped to
+    the clock's end time, and thread 0 records it in ``dt``, ``cfl_dt`` and ``substeps``; the continuity pass then
+    advances the time (one launch fewer than the one-thread time-step kernel). 0: dt is ``dt[0]``."""
     move = make_drift(cfg)
     walled = wp.vec3(*[1.0 if a < cfg.dim and a not in cfg.periodic_axes else 0.0 for a in range(3)])
+    cfl_step = make_cfl_step(cfg.physical_viscosity)
 
     @wp.kernel(module="unique")
     def integrate(
@@ -277,9 +310,32 @@ def make_integrate_kernel(cfg: SolverConfig):
         clamp_count: wp.array(dtype=wp.int32),  # (1,), particles moved by the safety clamp, accumulated
         carries_in: wp.array(dtype=wp.vec3),  # m, (N,), State.position_carry of x_n (warpsph.sph.compensated)
         carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1} (written only here without continuity)
+        clocked: int,  # 1: the time step is computed here from the arguments below, 0: it is dt[0]
+        max_speed: wp.array(dtype=wp.float32),  # (1,), m/s, of this substep
+        max_acceleration: wp.array(dtype=wp.float32),  # (1,), m/s^2
+        smoothing_length: float,  # m
+        c0: float,  # m/s
+        kinematic_viscosity: wp.array(dtype=wp.float32),  # (1,), m^2/s
+        cfl: float,
+        force_factor: float,
+        viscous_factor: float,
+        max_dt: float,  # s
+        end_time: wp.array(dtype=wp.float64),  # (1,), s
+        time: wp.array(dtype=wp.float64),  # (1,), s, read here (the continuity pass advances it)
+        cfl_dt: wp.array(dtype=wp.float32),  # (1,), s, out (thread 0)
+        substeps: wp.array(dtype=wp.int32),  # (1,), counted (thread 0)
     ):
         i = wp.tid()
-        step = dt[0]
+        step = float(0.0)
+        if clocked != 0:  # every thread computes the same step from the same values; only thread 0 writes it
+            criteria_dt = wp.static(cfl_step)(max_speed, max_acceleration, smoothing_length, c0,
+                                              kinematic_viscosity, cfl, force_factor, viscous_factor, max_dt)
+            clipped = clipped_step(criteria_dt, end_time[0], time[0])
+            step = wp.float32(clipped)
+            if i == 0:
+                record_step(criteria_dt, clipped, dt, cfl_dt, substeps)
+        else:
+            step = dt[0]
         v = velocities_in[i] + step * accelerations[i]
         masses_out[i] = masses_in[i]
         ids_out[i] = ids_in[i]
@@ -363,7 +419,15 @@ def make_continuity_kernel(cfg: SolverConfig):
         carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1}
         density_carries_in: wp.array(dtype=wp.float32),  # kg/m^3, (N,), State.density_carry of rho_n
         density_carries_out: wp.array(dtype=wp.float32),  # kg/m^3, (N,), that of rho_{n+1}
+        advance: int,  # 1 after a clocked kick (integrate's ``clocked``): the first thread advances the time
+        cfl_dt: wp.array(dtype=wp.float32),  # (1,), s, the kick's CFL step (clipped again here, as the kick did)
+        end_time: wp.array(dtype=wp.float64),  # (1,), s
+        time: wp.array(dtype=wp.float64),  # (1,), s, advanced by dt
+        running: wp.array(dtype=wp.int32),  # (1,), out: 1 while time < end_time
     ):
+        if advance != 0:
+            if nb.first + wp.tid() == 0:  # no thread of this pass reads the time
+                advance_clock_time(clipped_step(cfl_dt[0], end_time[0], time[0]), end_time, time, running)
         i = thread_particle(nb, wp.tid())
         x_i = positions_in[i]
         v_i = velocities_out[i]

@@ -52,6 +52,7 @@ from .kernels import (
     make_density_kernel,
     make_integrate_kernel,
     make_pressure_kernel,
+    make_sorted_positions_pressure_kernel,
 )
 
 
@@ -133,6 +134,8 @@ class WCSPHSolver(Solver):
         continuity = cfg.density == "continuity"
         self._density_kernel = make_density_kernel(cfg)
         self._pressure_kernel = make_pressure_kernel(cfg) if continuity else None
+        self._pressure_gather_kernel = (make_sorted_positions_pressure_kernel(cfg)
+                                        if continuity and cfg.neighbour_list else None)
         self._continuity_kernel = make_continuity_kernel(cfg) if continuity else None
         self._walls = (WallExtrapolation(cfg, model.boundary_count, device, motion=model.moving,
                                         threads=self.cpu_threads, reference=model.wall_sum_reference)
@@ -144,6 +147,8 @@ class WCSPHSolver(Solver):
         self._prepass_kernels = prepass_kernels(cfg)  # the terms' pre-passes (warpsph.terms.base)
         self._integrate_kernel = make_integrate_kernel(cfg)
         self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
+        #: the clock arrays the kick and the continuity pass are given when they do not keep the time (never read)
+        self._unclocked = Clock(device)
 
     # ---- the solver interface ------------------------------------------------------------------------------------
     @classmethod
@@ -184,11 +189,18 @@ class WCSPHSolver(Solver):
         (Pa) and, with summation density, state.densities (kg/m^3; continuity density is integrated)."""
         m = self.model
         s = scratch or self.scratch
-        s.search.build(state.positions)
         if self._pressure_kernel is not None:
-            self._launches.launch(self._pressure_kernel, state.particle_count,
-                                  [state.densities, m.rest_density, m.coefficients.stiffness, state.pressures])
+            pressure_inputs = [state.densities, m.rest_density, m.coefficients.stiffness, state.pressures]
+            # with the list, the state equation rides in the list's gather launch (off tapes: that launch is kept
+            # off them, and the pressures are differentiable)
+            if (s.search.neighbour_list is not None and recording_tape() is None
+                    and state.positions.shape[0] == state.particle_count):
+                s.search.build(state.positions, gather=(self._pressure_gather_kernel, pressure_inputs))
+                return
+            s.search.build(state.positions)
+            self._launches.launch(self._pressure_kernel, state.particle_count, pressure_inputs)
             return
+        s.search.build(state.positions)
         self._launches.launch(self._density_kernel, state.particle_count,
                               [s.search.loop_args, state.positions, state.masses, s.walls, m.rest_density,
                                m.coefficients.stiffness, state.densities, state.pressures], split=DENSITY_SPLIT)
@@ -250,45 +262,59 @@ class WCSPHSolver(Solver):
         self.compute_density(state_in, s)
         # 3: wall extrapolation and accelerations
         self.compute_accelerations(state_in, s)
-        # 4: time step
+        # 4: time step: with continuity density computed in the kick and the time advanced by the continuity pass;
+        # a kernel of its own otherwise, under a tape (whose backward replay would count the substep again) and
+        # with no particle to launch a thread for
+        n = m.numerics
+        fused_clock = (clock is not None and self._continuity_kernel is not None and recording_tape() is None
+                       and state_in.particle_count > 0)
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
                 m.moving.add_speeds(s.max_speed)
             if self.exchange is not None:  # one time step for every process: the maxima over all owned particles
                 self.exchange.maxima(s.max_speed, s.max_acceleration, state_in.velocities, s.accelerations)
-            n = m.numerics
-            self._launches.launch(self._time_step_kernel, 1,
-                                  [s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
-                                   m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor,
-                                   n.max_dt, clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps,
-                                   clock.running])
+            if not fused_clock:
+                self._launches.launch(self._time_step_kernel, 1,
+                                      [s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
+                                       m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor,
+                                       n.max_dt, clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps,
+                                       clock.running])
             dt_array = clock.dt
         elif isinstance(dt, wp.array):
             dt_array = dt
         else:
             s.dt_fixed.fill_(float(dt))
             dt_array = s.dt_fixed
+        step_clock = clock if fused_clock else self._unclocked
         # 5: kick (and drift with summation density), then continuity and drift
         lower, upper = domain_box(m)
         self._launches.launch(self._integrate_kernel, state_in.particle_count,
                               [state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
                                dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
-                               state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry])
+                               state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry,
+                               int(fused_clock), s.max_speed, s.max_acceleration, m.smoothing_length,
+                               m.speed_of_sound, m.coefficients.kinematic_viscosity, n.cfl, n.force_factor,
+                               n.viscous_factor, n.max_dt, step_clock.end_time, step_clock.time, step_clock.cfl_dt,
+                               step_clock.substeps])
         if self.exchange is not None and self._continuity_kernel is not None:  # the ghosts' v_{n+1}, which the
             self.exchange.ghosts(state_out.velocities)  # continuity pass reads
-        self.continuity_pass(state_in, state_out, dt_array, s)
+        self.continuity_pass(state_in, state_out, dt_array, s, step_clock if fused_clock else None)
         if m.moving is not None and clock is None:
             self._launches.launch(advance_time, 1, [self.motion_time, dt_array], taped=False)
 
-    def continuity_pass(self, state_in: State, state_out: State, dt_array: wp.array, scratch: StepScratch) -> None:
+    def continuity_pass(self, state_in: State, state_out: State, dt_array: wp.array, scratch: StepScratch,
+                        clock: Clock | None = None) -> None:
         """With continuity density (the default), the last phase of ``step``: the drift x_{n+1} = x_n + dt v_{n+1}
         into state_out.positions and rho_{n+1} = rho_n + dt D rho/Dt (with density diffusion) into
         state_out.densities, over the neighbours of ``scratch`` (built on state_in.positions). Nothing with
-        summation density (the integrate kernel drifts then). ``dt_array``: wp.array(float32, (1,)), s."""
+        summation density (the integrate kernel drifts then). ``dt_array``: wp.array(float32, (1,)), s. ``clock``:
+        the clock whose step the kick computed (its time is advanced here), or None."""
         if self._continuity_kernel is None:
             return
         m = self.model
         s = scratch
+        advance = clock is not None
+        clock = clock or self._unclocked
         lower, upper = domain_box(m)
         self._launches.launch(self._continuity_kernel, state_in.particle_count,
                               [s.search.loop_args, state_in.positions, state_out.velocities, state_in.masses,
@@ -297,7 +323,8 @@ class WCSPHSolver(Solver):
                                m.rest_density, m.speed_of_sound,
                                m.numerics.density_diffusion * m.smoothing_length * m.speed_of_sound,
                                state_in.position_carry, state_out.position_carry, state_in.density_carry,
-                               state_out.density_carry], split=CONTINUITY_SPLIT)
+                               state_out.density_carry, int(advance), clock.cfl_dt, clock.end_time, clock.time,
+                               clock.running], split=CONTINUITY_SPLIT)
 
     @staticmethod
     def _check_tape_scratch(s: StepScratch) -> None:
