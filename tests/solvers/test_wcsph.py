@@ -408,12 +408,15 @@ def tank_simulation(device, **numerics):
     return scene.build(device=device, **numerics)
 
 
-def test_clocked_step_takes_the_cfl_step_and_lands_on_the_end_time(device):
-    """With continuity density the kick computes the CFL step and the continuity pass advances the clock: the
-    recorded step is the criteria's (Monaghan 1992) from this substep's largest speed and acceleration, the kick moves
-    the particles by it as a fixed step of that size does, and a step clipped to the end time lands on it exactly."""
+@pytest.mark.parametrize("clock_in_kick", [True, False])
+def test_clocked_step_takes_the_cfl_step_and_lands_on_the_end_time(device, clock_in_kick):
+    """Whether the kick computes the CFL step and the continuity pass advances the clock or a kernel of its own does
+    both: the recorded step is the criteria's (Monaghan 1992) from this substep's largest speed and acceleration, the
+    kick moves the particles by it as a fixed step of that size does, and a step clipped to the end time lands on it
+    exactly."""
     sim = tank_simulation(device)
     solver, m, n = sim.solver, sim.model, sim.model.numerics
+    solver.clock_in_kick = clock_in_kick
     clock = ws.Clock(device)
     clock.set_end_time(1.0)
     start = sim.state
@@ -442,6 +445,20 @@ def test_clocked_step_takes_the_cfl_step_and_lands_on_the_end_time(device):
     solver.step(clocked, fixed, None, clock=clock)  # at the end time: no step
     assert float(clock.dt.numpy()[0]) == 0.0 and int(clock.substeps.numpy()[0]) == 3
     np.testing.assert_array_equal(fixed.positions.numpy(), clocked.positions.numpy())
+
+
+def test_time_step_in_the_kick_gives_the_same_run(device):
+    """The clock kept by the kick and the continuity pass, and by the one-thread kernel: the same bits."""
+    runs = []
+    for clock_in_kick in (True, False):
+        sim = tank_simulation(device)
+        sim.solver.clock_in_kick = clock_in_kick
+        sim.advance(0.02)
+        runs.append((sim.time, sim.substeps, sim.positions(), sim.velocities(), sim.state.densities.numpy()))
+    fused, separate = runs
+    assert fused[0] == separate[0] == 0.02 and fused[1] == separate[1] > 5
+    for a, b in zip(fused[2:], separate[2:]):
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("neighbour_list", [True, False])

@@ -149,6 +149,10 @@ class WCSPHSolver(Solver):
         self._time_step_kernel = make_time_step_kernel(cfg.physical_viscosity)
         #: the clock arrays the kick and the continuity pass are given when they do not keep the time (never read)
         self._unclocked = Clock(device)
+        #: whether a clocked step with continuity density computes its time step in the kick (one launch fewer): on
+        #: CUDA, where a launch costs what a small kernel does; on the CPU every thread's copy of the criteria costs
+        #: more than the one-thread launch it saves (docs/performance.md#small-scenes-launches)
+        self.clock_in_kick = wp.get_device(device).is_cuda
 
     # ---- the solver interface ------------------------------------------------------------------------------------
     @classmethod
@@ -262,12 +266,12 @@ class WCSPHSolver(Solver):
         self.compute_density(state_in, s)
         # 3: wall extrapolation and accelerations
         self.compute_accelerations(state_in, s)
-        # 4: time step: with continuity density computed in the kick and the time advanced by the continuity pass;
-        # a kernel of its own otherwise, under a tape (whose backward replay would count the substep again) and
-        # with no particle to launch a thread for
+        # 4: time step: with continuity density (``clock_in_kick``) computed in the kick and the time advanced by
+        # the continuity pass; a kernel of its own otherwise, under a tape (whose backward replay would count the
+        # substep again) and with no particle to launch a thread for
         n = m.numerics
-        fused_clock = (clock is not None and self._continuity_kernel is not None and recording_tape() is None
-                       and state_in.particle_count > 0)
+        fused_clock = (self.clock_in_kick and clock is not None and self._continuity_kernel is not None
+                       and recording_tape() is None and state_in.particle_count > 0)
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
                 m.moving.add_speeds(s.max_speed)
