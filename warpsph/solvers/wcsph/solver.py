@@ -6,7 +6,8 @@ Phases of ``WCSPHSolver.step`` (each cites its source; the kernels are in ``warp
   1. neighbours on x_n: the fluid's ``wp.HashGrid`` and, with ``Numerics.neighbour_list``, the per-step list of every
      fluid particle's fluid and wall neighbours (``warpsph.neighbours``)
   2. density and pressure: continuity density is integrated in phase 5 and only the state equation is evaluated
-     here (Tait: Becker & Teschner 2007 Eq. 6, or the seed's p = k (rho - rho0), Müller et al. 2003 Eq. 12); with
+     here (Tait: Becker & Teschner 2007 Eq. 6, or the seed's p = k (rho - rho0), Müller et al. 2003 Eq. 12; with the
+     list in the launch of phase 1 that copies the positions into cell order); with
      summation density rho_i = sum_j m_j W_ij (Müller et al. 2003, Eq. 3; walls after Akinci et al. 2012, Eq. 6)
   3. accelerations: the walls' pressures and no-slip velocities extrapolated from the fluid (Adami et al. 2012,
      ``warpsph.boundary.extrapolation``), then gravity, the pressure force (Monaghan 1992 Eq. 3.3's symmetric form, or
@@ -14,6 +15,7 @@ Phases of ``WCSPHSolver.step`` (each cites its source; the kernels are in ``warp
      wall impact term, surface tension, adhesion; the terms' pre-passes first, ``Term.prepasses``: the surface
      normals and curvature), walls as particles (Akinci et al. 2012, Eq. 10)
   4. time step (optional, on the device): the CFL criteria (``warpsph.sph.time_step``), clipped to the clock's end
+     (on CUDA with continuity density computed by phase 5's kick, the time advanced by its continuity pass)
   5. symplectic Euler: v_{n+1} = v_n + dt a_n, x_{n+1} = x_n + dt v_{n+1}; with continuity density
      rho_{n+1} = rho_n + dt D rho/Dt (Monaghan 1992, Eq. 2.6, with the density diffusion term) in the same pass as
      the drift; the safety clamp into the tank counts the particles it moves (shipped scenes keep it at zero)
@@ -151,7 +153,7 @@ class WCSPHSolver(Solver):
         self._unclocked = Clock(device)
         #: whether a clocked step with continuity density computes its time step in the kick (one launch fewer): on
         #: CUDA, where a launch costs what a small kernel does; on the CPU every thread's copy of the criteria costs
-        #: more than the one-thread launch it saves (docs/performance.md#small-scenes-launches)
+        #: more than the one-thread launch it saves (docs/performance.md#launches-in-small-scenes)
         self.clock_in_kick = wp.get_device(device).is_cuda
 
     # ---- the solver interface ------------------------------------------------------------------------------------
