@@ -83,25 +83,54 @@ def advance_clock(dt: float, end_time: wp.array(dtype=wp.float64), time: wp.arra
     advance_clock_time(step, end_time, time, running)
 
 
+@wp.struct
+class CflInputs:
+    """What the WCSPH time-step criteria read (one per step scratch and numerics: ``cfl_inputs``)."""
+
+    max_speed: wp.array(dtype=wp.float32)  # (1,), m/s, the substep's largest
+    max_acceleration: wp.array(dtype=wp.float32)  # (1,), m/s^2
+    smoothing_length: float  # l = h/2, m
+    c0: float  # m/s
+    kinematic_viscosity: wp.array(dtype=wp.float32)  # (1,), m^2/s
+    cfl: float
+    force_factor: float
+    viscous_factor: float
+    max_dt: float  # s
+
+
+def cfl_inputs(max_speed, max_acceleration, model) -> CflInputs:
+    """The ``CflInputs`` of ``model`` (a ``Model``: smoothing length, speed of sound, kinematic viscosity and the
+    numerics' factors) and the (1,) maxima arrays ``max_speed`` (m/s) and ``max_acceleration`` (m/s^2)."""
+    n = model.numerics
+    inputs = CflInputs()
+    inputs.max_speed = max_speed
+    inputs.max_acceleration = max_acceleration
+    inputs.smoothing_length = float(model.smoothing_length)
+    inputs.c0 = float(model.speed_of_sound)
+    inputs.kinematic_viscosity = model.coefficients.kinematic_viscosity
+    inputs.cfl = float(n.cfl)
+    inputs.force_factor = float(n.force_factor)
+    inputs.viscous_factor = float(n.viscous_factor)
+    inputs.max_dt = float(n.max_dt)
+    return inputs
+
+
 @functools.cache
 def make_cfl_step(viscous_criterion: bool):
-    """The wp.func ``cfl_step(max_speed, max_acceleration, smoothing_length, c0, kinematic_viscosity, cfl, force_factor,
-    viscous_factor, max_dt) -> dt`` (s) of the criteria above, from the (1,) arrays of the largest speed (m/s),
-    acceleration (m/s^2) and kinematic viscosity (m^2/s); the viscous criterion only with ``viscous_criterion``."""
+    """The wp.func ``cfl_step(inputs: CflInputs) -> dt`` (s) of the criteria above; the viscous criterion only with
+    ``viscous_criterion``."""
 
     @wp.func
-    def cfl_step(max_speed: wp.array(dtype=wp.float32), max_acceleration: wp.array(dtype=wp.float32),
-                 smoothing_length: float,
-                 c0: float, kinematic_viscosity: wp.array(dtype=wp.float32), cfl: float, force_factor: float,
-                 viscous_factor: float, max_dt: float) -> float:
-        dt = wp.min(cfl * smoothing_length / (c0 + max_speed[0]), max_dt)
-        a = max_acceleration[0]
+    def cfl_step(inputs: CflInputs) -> float:
+        length = inputs.smoothing_length
+        dt = wp.min(inputs.cfl * length / (inputs.c0 + inputs.max_speed[0]), inputs.max_dt)
+        a = inputs.max_acceleration[0]
         if a > 0.0:
-            dt = wp.min(dt, force_factor * wp.sqrt(smoothing_length / a))
+            dt = wp.min(dt, inputs.force_factor * wp.sqrt(length / a))
         if wp.static(viscous_criterion):
-            nu = kinematic_viscosity[0]
+            nu = inputs.kinematic_viscosity[0]
             if nu > 0.0:
-                dt = wp.min(dt, viscous_factor * smoothing_length * smoothing_length / nu)
+                dt = wp.min(dt, inputs.viscous_factor * length * length / nu)
         return dt
 
     return cfl_step
@@ -115,15 +144,7 @@ def make_time_step_kernel(viscous_criterion: bool):
 
     @wp.kernel(module="unique")
     def cfl_time_step(
-        max_speed: wp.array(dtype=wp.float32),  # (1,), m/s
-        max_acceleration: wp.array(dtype=wp.float32),  # (1,), m/s^2
-        l: float,  # smoothing length, m
-        c0: float,  # m/s
-        kinematic_viscosity: wp.array(dtype=wp.float32),  # (1,), m^2/s
-        cfl: float,
-        force_factor: float,
-        viscous_factor: float,
-        max_dt: float,  # s
+        inputs: CflInputs,
         end_time: wp.array(dtype=wp.float64),  # (1,), s
         time: wp.array(dtype=wp.float64),  # (1,), s, advanced here
         dt_out: wp.array(dtype=wp.float32),  # (1,), s
@@ -131,9 +152,7 @@ def make_time_step_kernel(viscous_criterion: bool):
         substeps: wp.array(dtype=wp.int32),  # (1,)
         running: wp.array(dtype=wp.int32),  # (1,), out: 1 while time < end_time after this step
     ):
-        dt = wp.static(cfl_step)(max_speed, max_acceleration, l, c0, kinematic_viscosity, cfl, force_factor,
-                                 viscous_factor, max_dt)
-        advance_clock(dt, end_time, time, dt_out, cfl_dt_out, substeps, running)
+        advance_clock(wp.static(cfl_step)(inputs), end_time, time, dt_out, cfl_dt_out, substeps, running)
 
     return cfl_time_step
 

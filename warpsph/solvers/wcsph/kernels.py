@@ -23,7 +23,14 @@ from ...neighbours.engine import LoopForm, Neighbours, fluid_neighbours, thread_
 from ...solver_config import SolverConfig
 from ...sph.compensated import add_scalar_with_carry
 from ...sph.state_equations import pressure_function
-from ...sph.time_step import advance_clock_time, clipped_step, criterion_magnitude, make_cfl_step, record_step
+from ...sph.time_step import (
+    CflInputs,
+    advance_clock_time,
+    clipped_step,
+    criterion_magnitude,
+    make_cfl_step,
+    record_step,
+)
 from ...terms.base import TermContext, TermFields
 from ...terms.context import PairContext, context_filler, pair_context, with_fields
 from ..integration import make_drift
@@ -311,15 +318,7 @@ def make_integrate_kernel(cfg: SolverConfig):
         carries_in: wp.array(dtype=wp.vec3),  # m, (N,), State.position_carry of x_n (warpsph.sph.compensated)
         carries_out: wp.array(dtype=wp.vec3),  # m, (N,), that of x_{n+1} (written only here without continuity)
         clocked: int,  # 1: the time step is computed here from the arguments below, 0: it is dt[0]
-        max_speed: wp.array(dtype=wp.float32),  # (1,), m/s, of this substep
-        max_acceleration: wp.array(dtype=wp.float32),  # (1,), m/s^2
-        smoothing_length: float,  # m
-        c0: float,  # m/s
-        kinematic_viscosity: wp.array(dtype=wp.float32),  # (1,), m^2/s
-        cfl: float,
-        force_factor: float,
-        viscous_factor: float,
-        max_dt: float,  # s
+        criteria: CflInputs,
         end_time: wp.array(dtype=wp.float64),  # (1,), s
         time: wp.array(dtype=wp.float64),  # (1,), s, read here (the continuity pass advances it)
         cfl_dt: wp.array(dtype=wp.float32),  # (1,), s, out (thread 0)
@@ -328,8 +327,7 @@ def make_integrate_kernel(cfg: SolverConfig):
         i = wp.tid()
         step = float(0.0)
         if clocked != 0:  # every thread computes the same step from the same values; only thread 0 writes it
-            criteria_dt = wp.static(cfl_step)(max_speed, max_acceleration, smoothing_length, c0,
-                                              kinematic_viscosity, cfl, force_factor, viscous_factor, max_dt)
+            criteria_dt = wp.static(cfl_step)(criteria)
             clipped = clipped_step(criteria_dt, end_time[0], time[0])
             step = wp.float32(clipped)
             if i == 0:

@@ -39,7 +39,7 @@ from ...launches import recording_tape
 from ...model import Model
 from ...neighbours.search import NeighbourSearch
 from ...sph.state_equations import density_at_pressure
-from ...sph.time_step import make_time_step_kernel
+from ...sph.time_step import CflInputs, cfl_inputs, make_time_step_kernel
 from ...state import State
 from ...terms.base import PREPASS_SPLIT
 from ...terms.context import prepass_kernels, term_fields
@@ -110,6 +110,14 @@ class StepScratch:
 
     grid = property(lambda self: self.search.grid)
     neighbours = property(lambda self: self.search.neighbour_list)
+
+    def cfl_inputs(self, model: Model) -> CflInputs:
+        """The time-step criteria's inputs for this scratch's maxima and ``model``'s numerics, made again only when
+        the numerics are replaced (so that CPU launch records, keyed on their arguments, are reused)."""
+        cached = getattr(self, "_cfl_inputs", None)
+        if cached is None or cached[0] is not model.numerics:
+            cached = self._cfl_inputs = (model.numerics, cfl_inputs(self.max_speed, self.max_acceleration, model))
+        return cached[1]
 
 
 class WCSPHSolver(Solver):
@@ -271,7 +279,6 @@ class WCSPHSolver(Solver):
         # 4: time step: with continuity density (``clock_in_kick``) computed in the kick and the time advanced by
         # the continuity pass; a kernel of its own otherwise, under a tape (whose backward replay would count the
         # substep again) and with no particle to launch a thread for
-        n = m.numerics
         fused_clock = (self.clock_in_kick and clock is not None and self._continuity_kernel is not None
                        and recording_tape() is None and state_in.particle_count > 0)
         if clock is not None:
@@ -281,10 +288,8 @@ class WCSPHSolver(Solver):
                 self.exchange.maxima(s.max_speed, s.max_acceleration, state_in.velocities, s.accelerations)
             if not fused_clock:
                 self._launches.launch(self._time_step_kernel, 1,
-                                      [s.max_speed, s.max_acceleration, m.smoothing_length, m.speed_of_sound,
-                                       m.coefficients.kinematic_viscosity, n.cfl, n.force_factor, n.viscous_factor,
-                                       n.max_dt, clock.end_time, clock.time, clock.dt, clock.cfl_dt, clock.substeps,
-                                       clock.running])
+                                      [s.cfl_inputs(m), clock.end_time, clock.time, clock.dt, clock.cfl_dt,
+                                       clock.substeps, clock.running])
             dt_array = clock.dt
         elif isinstance(dt, wp.array):
             dt_array = dt
@@ -298,10 +303,8 @@ class WCSPHSolver(Solver):
                               [state_in.positions, state_in.velocities, state_in.masses, state_in.ids, s.accelerations,
                                dt_array, lower, upper, state_out.positions, state_out.velocities, state_out.masses,
                                state_out.ids, self.clamp_count, state_in.position_carry, state_out.position_carry,
-                               int(fused_clock), s.max_speed, s.max_acceleration, m.smoothing_length,
-                               m.speed_of_sound, m.coefficients.kinematic_viscosity, n.cfl, n.force_factor,
-                               n.viscous_factor, n.max_dt, step_clock.end_time, step_clock.time, step_clock.cfl_dt,
-                               step_clock.substeps])
+                               int(fused_clock), s.cfl_inputs(m), step_clock.end_time, step_clock.time,
+                               step_clock.cfl_dt, step_clock.substeps])
         if self.exchange is not None and self._continuity_kernel is not None:  # the ghosts' v_{n+1}, which the
             self.exchange.ghosts(state_out.velocities)  # continuity pass reads
         self.continuity_pass(state_in, state_out, dt_array, s, step_clock if fused_clock else None)
