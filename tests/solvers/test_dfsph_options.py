@@ -116,7 +116,7 @@ def test_the_rest_tolerance_holds_while_the_fluid_rests_and_only_then(device):
         flowing.model.numerics = flowing.model.numerics.replace(rest_density_tolerance=option)
         out = flowing.state.clone()
         before = flowing.solver_iterations()["density_iterations_total"]
-        flowing.solver.step(flowing.state.clone(), out, 1e-3)
+        flowing.solver.step(flowing.state.clone(), out, flowing.last_dt)  # the run's own step: it iterates
         steps.append((flowing.solver_iterations()["density_iterations_total"] - before, out.velocities.numpy()))
     assert steps[0][0] == steps[1][0] > 0
     np.testing.assert_array_equal(steps[0][1], steps[1][1])
