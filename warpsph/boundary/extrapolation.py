@@ -48,8 +48,8 @@ from ..solver_config import SolverConfig
 
 
 @wp.struct
-class ScatterContext:
-    """Fluid particle i's shares, as the scatter's pair function reads them."""
+class FluidShare:
+    """What fluid particle i's shares of its wall particles' sums are made of (both scatters)."""
 
     p_i: float  # Pa
     rho_g: wp.vec3  # rho_i g, kg/m^2/s^2 (Pa/m)
@@ -57,6 +57,13 @@ class ScatterContext:
     h: float  # m
     rho_i: float  # kg/m^3 (moving walls: the hydrostatic term's rho_i (g - a_k))
     wall_accelerations: wp.array(dtype=wp.vec3)  # m/s^2, (Nb,): the walls' own (moving walls), or empty
+
+
+@wp.struct
+class ScatterContext:
+    """Fluid particle i's shares and the float sums they are added to, as the scatter's pair function reads them."""
+
+    share: FluidShare
     weight: wp.array(dtype=wp.float32)  # in/out, sum_f W_kf, 1/m^dim, (Nb,)
     pressure_sum: wp.array(dtype=wp.float32)  # in/out, Pa/m^dim, (Nb,)
     velocity_sum: wp.array(dtype=wp.vec3)  # in/out, m/s/m^dim, (Nb,)
@@ -89,34 +96,72 @@ def hydrostatic_gravity_mask(cfg) -> wp.vec3:
 
 
 @functools.cache
-def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True, fixed_point: bool = False):
-    """The scatter's first half, launched over the fluid: each fluid particle f adds W_kf, (p_f + rho_f g .
-    (x_k - x_f)) W_kf and (adami2012 wall velocity) v_f W_kf to the three sums of every wall particle k within h.
-    ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity). ``fixed_point``: the shares
-    are rounded to steps of ``FixedPointScales`` and added to int64 sums (``FixedPointSums``), in any order the
-    same."""
-    if fixed_point:
-        return _make_fixed_point_scatter_kernel(cfg, pressures)
+def make_share_functions(cfg: SolverConfig, pressures: bool):
+    """The two wp.funcs both scatters build their shares with:
+    ``fluid_share(i, h, densities, pressures, velocities, gravity, wall_accelerations) -> FluidShare`` (fluid
+    particle i's p_i, rho_i g with g masked on periodic axes, v_i with the adami2012 wall velocity, h in m), and
+    ``pair_shares(share, k, x_ik, r) -> vec2``: (W_kf, (p_f + rho_f (g - a_k) . (x_k - x_f)) W_kf) for wall particle
+    k (x_ik = x_i - x_k in m, r = |x_ik| < h; the second 0 with ``pressures=False``; a_k for moving walls)."""
     kf = cfg.kernel_functions()
-    form = LoopForm.of(cfg)
     periodic = bool(cfg.periodic_axes)
     gravity_mask = hydrostatic_gravity_mask(cfg)
     mirrored_velocity = cfg.mirrored_wall_velocity
     moving = bool(cfg.moving_walls)
 
     @wp.func(module="unique")
+    def fluid_share(i: int, h: float, densities: wp.array(dtype=wp.float32), pressures: wp.array(dtype=wp.float32),
+                    velocities: wp.array(dtype=wp.vec3), gravity: wp.array(dtype=wp.vec3),
+                    wall_accelerations: wp.array(dtype=wp.vec3)) -> FluidShare:
+        g = gravity[0]
+        if wp.static(periodic):
+            g = wp.cw_mul(g, wp.static(gravity_mask))
+        share = FluidShare()
+        share.p_i = pressures[i]
+        share.rho_g = densities[i] * g
+        share.v_i = wp.vec3(0.0)
+        if wp.static(mirrored_velocity):
+            share.v_i = velocities[i]
+        share.h = h
+        share.rho_i = densities[i]
+        share.wall_accelerations = wall_accelerations
+        return share
+
+    @wp.func(module="unique")
+    def pair_shares(share: FluidShare, k: int, x_ik: wp.vec3, r: float) -> wp.vec2:
+        w = wp.static(kf.w)(r, share.h)
+        pressure_share = float(0.0)
+        if wp.static(pressures):
+            rho_g = share.rho_g
+            if wp.static(moving):  # rho_i (g - a_k): the wall's acceleration in the hydrostatic term
+                rho_g = rho_g - share.rho_i * share.wall_accelerations[k]
+            pressure_share = (share.p_i + wp.dot(rho_g, -x_ik)) * w  # -x_ik = x_k - x_i, exactly
+        return wp.vec2(w, pressure_share)
+
+    return fluid_share, pair_shares
+
+
+@functools.cache
+def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True, fixed_point: bool = False):
+    """The scatter's first half, launched over the fluid: each fluid particle f adds W_kf, (p_f + rho_f g .
+    (x_k - x_f)) W_kf and (adami2012 wall velocity) v_f W_kf to the three sums of every wall particle k within h.
+    ``pressures=False`` leaves the pressure sum out (DFSPH needs only the wall velocity). ``fixed_point``: the shares
+    are rounded to steps of ``FixedPointScales`` and added to int64 sums, the same in any order. Both forms build
+    their shares with ``make_share_functions``."""
+    if fixed_point:
+        return _make_fixed_point_scatter_kernel(cfg, pressures)
+    form = LoopForm.of(cfg)
+    mirrored_velocity = cfg.mirrored_wall_velocity
+    fluid_share, pair_shares = make_share_functions(cfg, pressures)
+
+    @wp.func(module="unique")
     def scatter_pair(unused: int, ctx: ScatterContext, k: int, x_ik: wp.vec3, r: float, slot: int) -> int:
         """Fluid particle i's share of wall particle k's sums (x_ik = x_i - x_k in m, r = |x_ik| < h)."""
-        x_kq = -x_ik  # x_k - x_i, exactly
-        w = wp.static(kf.w)(r, ctx.h)
-        wp.atomic_add(ctx.weight, k, w)
+        shares = pair_shares(ctx.share, k, x_ik, r)
+        wp.atomic_add(ctx.weight, k, shares[0])
         if wp.static(pressures):
-            rho_g = ctx.rho_g
-            if wp.static(moving):  # rho_i (g - a_k): the wall's acceleration in the hydrostatic term
-                rho_g = rho_g - ctx.rho_i * ctx.wall_accelerations[k]
-            wp.atomic_add(ctx.pressure_sum, k, (ctx.p_i + wp.dot(rho_g, x_kq)) * w)
+            wp.atomic_add(ctx.pressure_sum, k, shares[1])
         if wp.static(mirrored_velocity):
-            wp.atomic_add(ctx.velocity_sum, k, w * ctx.v_i)
+            wp.atomic_add(ctx.velocity_sum, k, shares[0] * ctx.share.v_i)
         return unused
 
     walls_loop = wall_neighbours(form, scatter_pair)
@@ -135,18 +180,8 @@ def make_scatter_kernel(cfg: SolverConfig, pressures: bool = True, fixed_point: 
         wall_accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (Nb,), the walls' own (moving walls), or empty
     ):
         i = thread_particle(nb, wp.tid())
-        g = gravity[0]
-        if wp.static(periodic):
-            g = wp.cw_mul(g, wp.static(gravity_mask))
         ctx = ScatterContext()
-        ctx.p_i = pressures[i]
-        ctx.rho_g = densities[i] * g
-        ctx.v_i = wp.vec3(0.0)
-        if wp.static(mirrored_velocity):
-            ctx.v_i = velocities[i]
-        ctx.h = nb.h
-        ctx.rho_i = densities[i]
-        ctx.wall_accelerations = wall_accelerations
+        ctx.share = fluid_share(i, nb.h, densities, pressures, velocities, gravity, wall_accelerations)
         ctx.weight = wall_weight
         ctx.pressure_sum = wall_pressure_sum
         ctx.velocity_sum = wall_velocity_sum
@@ -227,15 +262,11 @@ def fixed_point_share(value: float, scale: float) -> wp.int64:
 
 @wp.struct
 class FixedPointContext:
-    """Fluid particle i's shares, as the fixed-point scatter's pair function reads them."""
+    """Fluid particle i's shares and the int64 sums they are added to, as the fixed-point scatter's pair function
+    reads them."""
 
-    p_i: float  # Pa
-    rho_g: wp.vec3  # rho_i g, Pa/m
-    v_i: wp.vec3  # m/s (zero unless the wall velocity is extrapolated)
-    h: float  # m
-    rho_i: float  # kg/m^3
+    share: FluidShare
     scales: FixedPointScales
-    wall_accelerations: wp.array(dtype=wp.vec3)  # m/s^2, (Nb,): the walls' own (moving walls), or empty
     weight: wp.array(dtype=wp.int64)  # in/out, sum_f W_kf in steps, (Nb,)
     pressure_sum: wp.array(dtype=wp.int64)  # in/out, steps, (Nb,)
     velocity_sum: wp.array2d(dtype=wp.int64)  # in/out, steps, (Nb, 3)
@@ -243,27 +274,21 @@ class FixedPointContext:
 
 @functools.cache
 def _make_fixed_point_scatter_kernel(cfg: SolverConfig, pressures: bool):
-    kf = cfg.kernel_functions()
     form = LoopForm.of(cfg)
-    periodic = bool(cfg.periodic_axes)
-    gravity_mask = hydrostatic_gravity_mask(cfg)
     mirrored_velocity = cfg.mirrored_wall_velocity
-    moving = bool(cfg.moving_walls)
+    fluid_share, pair_shares = make_share_functions(cfg, pressures)
 
     @wp.func(module="unique")
     def scatter_pair(unused: int, ctx: FixedPointContext, k: int, x_ik: wp.vec3, r: float, slot: int) -> int:
         """Fluid particle i's share of wall particle k's sums, in steps (x_ik = x_i - x_k in m, r = |x_ik| < h)."""
-        w = wp.static(kf.w)(r, ctx.h)
-        wp.atomic_add(ctx.weight, k, fixed_point_share(w, ctx.scales.weight))
+        shares = pair_shares(ctx.share, k, x_ik, r)
+        wp.atomic_add(ctx.weight, k, fixed_point_share(shares[0], ctx.scales.weight))
         if wp.static(pressures):
-            rho_g = ctx.rho_g
-            if wp.static(moving):  # rho_i (g - a_k): the wall's acceleration in the hydrostatic term
-                rho_g = rho_g - ctx.rho_i * ctx.wall_accelerations[k]
-            share = (ctx.p_i + wp.dot(rho_g, -x_ik)) * w
-            wp.atomic_add(ctx.pressure_sum, k, fixed_point_share(share, ctx.scales.pressure))
+            wp.atomic_add(ctx.pressure_sum, k, fixed_point_share(shares[1], ctx.scales.pressure))
         if wp.static(mirrored_velocity):
             for axis in range(wp.static(3)):
-                wp.atomic_add(ctx.velocity_sum, k, axis, fixed_point_share(w * ctx.v_i[axis], ctx.scales.velocity))
+                wp.atomic_add(ctx.velocity_sum, k, axis,
+                              fixed_point_share(shares[0] * ctx.share.v_i[axis], ctx.scales.velocity))
         return unused
 
     walls_loop = wall_neighbours(form, scatter_pair)
@@ -283,19 +308,9 @@ def _make_fixed_point_scatter_kernel(cfg: SolverConfig, pressures: bool):
         wall_accelerations: wp.array(dtype=wp.vec3),  # m/s^2, (Nb,), the walls' own (moving walls), or empty
     ):
         i = thread_particle(nb, wp.tid())
-        g = gravity[0]
-        if wp.static(periodic):
-            g = wp.cw_mul(g, wp.static(gravity_mask))
         ctx = FixedPointContext()
-        ctx.p_i = pressures[i]
-        ctx.rho_g = densities[i] * g
-        ctx.v_i = wp.vec3(0.0)
-        if wp.static(mirrored_velocity):
-            ctx.v_i = velocities[i]
-        ctx.h = nb.h
-        ctx.rho_i = densities[i]
+        ctx.share = fluid_share(i, nb.h, densities, pressures, velocities, gravity, wall_accelerations)
         ctx.scales = scales
-        ctx.wall_accelerations = wall_accelerations
         ctx.weight = wall_weight
         ctx.pressure_sum = wall_pressure_sum
         ctx.velocity_sum = wall_velocity_sum
