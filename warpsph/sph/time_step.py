@@ -59,7 +59,7 @@ def record_step(dt: float, step: wp.float64, dt_out: wp.array(dtype=wp.float32),
 
 @wp.func
 def advance_clock_time(step: wp.float64, end_time: wp.array(dtype=wp.float64), time: wp.array(dtype=wp.float64),
-                 running: wp.array(dtype=wp.int32)):
+                       running: wp.array(dtype=wp.int32)):
     """time += ``step`` (s; landing on end_time exactly when the step is what remained) and ``running`` = 1 while
     time < end_time (the ``wp.capture_while`` condition)."""
     t = time[0]

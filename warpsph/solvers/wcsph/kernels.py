@@ -67,12 +67,29 @@ class AccelerationContext:
 
 
 @functools.cache
+def make_state_pressure(cfg: SolverConfig):
+    """The wp.func ``state_pressure(rho, rho0, stiffness) -> p`` (kg/m^3, kg/m^3, k or B -> Pa): the config's state
+    equation (Müller et al. 2003 Eq. 12, or Tait: Becker & Teschner 2007 Eq. 6), clamped at 0 with
+    ``clamp_negative_pressure``; every pass that evaluates it calls this one."""
+    eos = pressure_function(cfg.state_equation)
+
+    @wp.func(module="unique")
+    def state_pressure(rho: float, rest_density: float, stiffness: float) -> float:
+        p = eos(rho, rest_density, stiffness)
+        if wp.static(cfg.clamp_negative_pressure):
+            p = wp.max(p, 0.0)
+        return p
+
+    return state_pressure
+
+
+@functools.cache
 def make_density_kernel(cfg: SolverConfig):
     """Summation density rho_i = sum_j m_j W_ij (Müller et al. 2003, Eq. 3) with the walls (``"mirrored"``: the
     fluid particle's own density, rho_i = rho_f / (1 - sum_b V_b W_ib); ``"akinci2012"``: rho0 V_b, Akinci et al.
     2012 Eq. 6), and p_i from the state equation (Müller et al. 2003 Eq. 12, or Tait: Becker & Teschner 2007 Eq. 6)."""
     kf = cfg.kernel_functions()
-    eos = pressure_function(cfg.state_equation)
+    state_pressure = make_state_pressure(cfg)
     form = LoopForm.of(cfg)
 
     @wp.func(module="unique")
@@ -111,11 +128,8 @@ def make_density_kernel(cfg: SolverConfig):
                 rho = rho / wp.max(1.0 - wall_fraction, 0.05)
             else:
                 rho += rest_density * wall_fraction
-        p = eos(rho, rest_density, stiffness[0])
-        if wp.static(cfg.clamp_negative_pressure):
-            p = wp.max(p, 0.0)
         densities[i] = rho
-        pressures[i] = p
+        pressures[i] = state_pressure(rho, rest_density, stiffness[0])
 
     return density_pass
 
@@ -123,7 +137,7 @@ def make_density_kernel(cfg: SolverConfig):
 @functools.cache
 def make_pressure_kernel(cfg: SolverConfig):
     """For continuity density: p_i = EOS(rho_i) from the integrated density (no neighbour loop)."""
-    eos = pressure_function(cfg.state_equation)
+    state_pressure = make_state_pressure(cfg)
 
     @cfg.pass_kernel()
     def pressure_pass(
@@ -133,10 +147,7 @@ def make_pressure_kernel(cfg: SolverConfig):
         pressures: wp.array(dtype=wp.float32),  # out, Pa, (N,)
     ):
         i = wp.tid()
-        p = eos(densities[i], rest_density, stiffness[0])
-        if wp.static(cfg.clamp_negative_pressure):
-            p = wp.max(p, 0.0)
-        pressures[i] = p
+        pressures[i] = state_pressure(densities[i], rest_density, stiffness[0])
 
     return pressure_pass
 
@@ -145,7 +156,7 @@ def make_pressure_kernel(cfg: SolverConfig):
 def make_sorted_positions_pressure_kernel(cfg: SolverConfig):
     """The neighbour list's gather of the grid's points in cell order (``NeighbourList.build``'s ``gather``) with
     ``make_pressure_kernel``'s p_i = EOS(rho_i) fused in: one launch for both, per particle."""
-    eos = pressure_function(cfg.state_equation)
+    state_pressure = make_state_pressure(cfg)
 
     @cfg.pass_kernel(enable_backward=False)
     def sorted_positions_and_pressures(
@@ -160,10 +171,7 @@ def make_sorted_positions_pressure_kernel(cfg: SolverConfig):
         k = wp.tid()
         i = wp.hash_grid_point_id(grid, k)
         sorted_positions[k] = positions[i]
-        p = eos(densities[i], rest_density, stiffness[0])
-        if wp.static(cfg.clamp_negative_pressure):
-            p = wp.max(p, 0.0)
-        pressures[i] = p
+        pressures[i] = state_pressure(densities[i], rest_density, stiffness[0])
 
     return sorted_positions_and_pressures
 

@@ -160,8 +160,9 @@ class WCSPHSolver(Solver):
         #: the clock arrays the kick and the continuity pass are given when they do not keep the time (never read)
         self._unclocked = Clock(device)
         #: whether a clocked step with continuity density computes its time step in the kick (one launch fewer): on
-        #: CUDA, where a launch costs what a small kernel does; on the CPU every thread's copy of the criteria costs
-        #: more than the one-thread launch it saves (docs/performance.md#launches-in-small-scenes)
+        #: CUDA, where the extra arithmetic is free (H100: 7-8 % off a Python-launched substep below 1e5 particles,
+        #: 0.5-1 % off a graph-replayed one at 9k); on the CPU every thread's copy of the criteria costs more than the
+        #: one-thread launch it saves (docs/performance.md#launches-in-small-scenes)
         self.clock_in_kick = wp.get_device(device).is_cuda
 
     # ---- the solver interface ------------------------------------------------------------------------------------
@@ -307,7 +308,7 @@ class WCSPHSolver(Solver):
                                step_clock.cfl_dt, step_clock.substeps])
         if self.exchange is not None and self._continuity_kernel is not None:  # the ghosts' v_{n+1}, which the
             self.exchange.ghosts(state_out.velocities)  # continuity pass reads
-        self.continuity_pass(state_in, state_out, dt_array, s, step_clock if fused_clock else None)
+        self.continuity_pass(state_in, state_out, dt_array, s, clock if fused_clock else None)
         if m.moving is not None and clock is None:
             self._launches.launch(advance_time, 1, [self.motion_time, dt_array], taped=False)
 
