@@ -374,3 +374,14 @@ def test_small_scenes_build_their_lists_by_row_on_cuda(device, monkeypatch):
                      sim.state.positions.numpy(), sim.state.velocities.numpy()])
     for got, expected in zip(*runs):
         np.testing.assert_array_equal(got, expected)
+
+
+def test_a_gather_launch_needs_the_list(device):
+    """NeighbourSearch.build's ``gather`` rides in the list's first launch: without the list it is refused, not
+    dropped (the pressures it would write would be missing)."""
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.1, 0.1))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.05))
+    sim = scene.build(device=device, neighbour_list=False)
+    with pytest.raises(ValueError, match="gather needs the neighbour list"):
+        sim.solver.search.build(sim.state.positions, gather=(None, ()))

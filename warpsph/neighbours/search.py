@@ -36,10 +36,10 @@ class NeighbourSearch:
         """The grid (and the list) on ``positions`` (wp.array(vec3, (N,)), m); where solids move, the list rescans the
         walls' grid as the solids' last update left it (``warpsph.boundary.moving``). ``gather``: the list's
         ``NeighbourList.build`` argument (a per-particle pass fused into its first launch); only with the list."""
+        if gather is not None and self.neighbour_list is None:
+            raise ValueError("NeighbourSearch.build: gather needs the neighbour list")
         self.grid.build(positions)
         if self.neighbour_list is not None:
             if self._walls_move:
                 self.neighbour_list.refresh_walls()
             self.neighbour_list.build(self.grid.id, positions, gather)
-        elif gather is not None:
-            raise ValueError("NeighbourSearch.build: gather needs the neighbour list")
