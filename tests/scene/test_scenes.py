@@ -54,3 +54,20 @@ def test_particles_inside_an_obstacle_are_counted(tmp_path):
     assert sim.obstacle_penetrations == 2  # the most at one check
     sim.save(tmp_path / "c.npz")
     assert ws.Simulation.load(tmp_path / "c.npz").obstacle_penetrations == 2
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_resting_layer_without_side_walls(device, dim):
+    """scenes/hydrostatic.py with side_walls=False: periodic across, so no wall particle lies beside the water
+    (every wall particle is below the floor or above the tank's top), and a resting step keeps the layer in place."""
+    module = load_scene_module(SCENES[0].parent / "hydrostatic.py")
+    spacing = 0.025
+    sim = module.make_scene(dim=dim, width=0.1, height=0.05, spacing=spacing, side_walls=False).build(device=device)
+    assert sim.model.config.periodic_axes == ((0,) if dim == 2 else (0, 2))
+    walls = sim.model.boundary_positions.numpy()
+    assert len(walls) > 0 and np.all((walls[:, 1] < 0.0) | (walls[:, 1] > 0.1))
+    start = sim.positions()
+    sim.substep()
+    assert np.abs(sim.positions() - start).max() < 0.01 * spacing
+    with pytest.raises(ValueError, match="side_walls"):
+        module.make_scene(side_walls="no")
