@@ -54,9 +54,23 @@ def recording_tape():
 #: the cap bounds what a caller that keeps passing new States costs: each record keeps its arrays alive
 MAX_RECORDS = 64
 
-#: threads per block of the solvers' CUDA launches (None: Warp's default, 256); an A/B knob (tools/ab.py
-#: --block-dim), not an option: the solvers' results do not depend on it
+#: threads per block of every solver CUDA launch, overriding the choice by launch size below (None: by size); an
+#: A/B knob (tools/ab.py --block-dims), not an option: the solvers' results do not depend on it
 CUDA_BLOCK_DIM: int | None = None
+
+#: threads per block of a solver CUDA launch of at least LARGE_LAUNCH_THREADS threads; smaller ones keep Warp's
+#: default of 256. Measured on an H100 (docs/performance.md#cuda-block-size): 128 threads took the replayed substep
+#: to 0.95x at 1e6 and 0.96x at 1e7 fluid particles, 1.00x at 9k and 1.02x at 97k
+LARGE_LAUNCH_BLOCK_DIM = 128
+LARGE_LAUNCH_THREADS = 300_000
+
+
+def cuda_block_dim(threads: int) -> int | None:
+    """Threads per block of a solver CUDA launch over ``threads`` threads: ``CUDA_BLOCK_DIM`` where set, else
+    ``LARGE_LAUNCH_BLOCK_DIM`` from ``LARGE_LAUNCH_THREADS`` threads on, else None (Warp's default)."""
+    if CUDA_BLOCK_DIM:
+        return CUDA_BLOCK_DIM
+    return LARGE_LAUNCH_BLOCK_DIM if threads >= LARGE_LAUNCH_THREADS else None
 
 #: whether LaunchReplays made from now on replay on the CPU (False: plain wp.launch everywhere, for A/B runs and the
 #: tests that compare the two)
@@ -261,7 +275,8 @@ class LaunchReplays:
         """``dim``: threads, or (1, block_dim) for one block of ``block_dim`` threads."""
         blocks = {"block_dim": block_dim} if block_dim else {}
         if not self.replaying or (taped and recording_tape() is not None):
-            extra = {"block_dim": CUDA_BLOCK_DIM} if CUDA_BLOCK_DIM and self.device.is_cuda else {}
+            block_size = cuda_block_dim(int(np.prod(dim))) if self.device.is_cuda else None
+            extra = {"block_dim": block_size} if block_size else {}
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
                                      record_tape=taped, **{**extra, **blocks})
         key = _record_key(kernel, dim, inputs)

@@ -119,3 +119,31 @@ def test_structs_and_matrices_are_keyed_by_value():
     assert len(launches._records) == 3  # the last launch replayed the first one's record
     assert replay._argument_key(wp.mat22(1.0, 2.0, 3.0, 4.0)) == replay._argument_key(wp.mat22(1.0, 2.0, 3.0, 4.0))
     assert replay._argument_key(wp.mat22(1.0, 2.0, 3.0, 4.0)) != replay._argument_key(wp.mat22(1.0, 2.0, 3.0, 5.0))
+
+
+def test_block_size_by_launch_size():
+    """Solver CUDA launches of LARGE_LAUNCH_THREADS threads or more take LARGE_LAUNCH_BLOCK_DIM threads per block,
+    smaller ones Warp's default; CUDA_BLOCK_DIM overrides both."""
+    large = replay.LARGE_LAUNCH_THREADS
+    assert replay.cuda_block_dim(large - 1) is None
+    assert replay.cuda_block_dim(large) == replay.LARGE_LAUNCH_BLOCK_DIM
+    try:
+        replay.CUDA_BLOCK_DIM = 64
+        assert replay.cuda_block_dim(1) == replay.cuda_block_dim(10 * large) == 64
+    finally:
+        replay.CUDA_BLOCK_DIM = None
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_results_do_not_depend_on_the_block_size(device, solver, monkeypatch):
+    """The dam break stepped with every solver launch in blocks of LARGE_LAUNCH_BLOCK_DIM threads (the threshold
+    lowered to 1) ends bitwise where Warp's default block size puts it (on the CPU both are the same launches)."""
+    dam_break = load_scene_module(SCENES / "dam_break.py")
+    ends = []
+    for threshold in (replay.LARGE_LAUNCH_THREADS, 1):
+        monkeypatch.setattr(replay, "LARGE_LAUNCH_THREADS", threshold)
+        sim = dam_break.make_scene(dim=2, spacing=0.01).build(device=device, solver=solver)
+        sim.advance_to(0.03)
+        ends.append((sim.positions(), sim.velocities()))
+    np.testing.assert_array_equal(ends[0][0], ends[1][0])
+    np.testing.assert_array_equal(ends[0][1], ends[1][1])
