@@ -5,8 +5,9 @@ their ranges (docs/user_guide.md#numerics, #errors-and-limits), then with some p
 its range. A case with a value outside must raise a ValueError naming that parameter; every other case must either
 be refused by a ValueError naming one of its parameters (a support ratio inside [1, 6] can still be too small for
 the gradient correction) or build and run a few hundredths of a second without SimulationDiverged, without a clamp
-and with every particle inside the tank. Only run-time values are drawn (both solvers at their default switches), so no case compiles a kernel of its
-own; the whole file takes a few seconds on a CPU."""
+and with every particle inside the tank. Both solvers keep their default switches and the support ratio, which sets
+a compile-time constant (the kernel's lattice normalisation), is drawn from four values, so the cases share a few
+compiled configurations (each ratio of its own would compile a dozen kernel modules, about 10 s on a cold cache)."""
 
 import math
 
@@ -20,16 +21,18 @@ SEED = 20240611
 CASES = 40
 #: simulated time of a valid case's run, s
 DURATION = 0.02
+#: h / dx values drawn (each compiles the solvers' kernels once: the ratio fixes the kernel's normalisation)
+SUPPORT_RATIOS = (1.5, 2.0, 2.5, 3.0)
 
 
 def _inside(rng, solver):
-    """Numerics keywords drawn inside their ranges (run-time values only). support_ratio: the stability map's range
-    (1.5-3; the options accept [1, 6], but DFSPH's resting tank is not at rest from h/dx = 4: 0.25 m/s after 0.02 s,
-    clamps from 5)."""
+    """Numerics keywords drawn inside their ranges. support_ratio: one of SUPPORT_RATIOS, the ends and the middle of
+    the stability map's range (1.5-3; the options accept [1, 6], but DFSPH's resting tank is not at rest from
+    h/dx = 4: 0.25 m/s after 0.02 s, clamps from 5)."""
     limits = STABILITY_LIMITS[solver]
     draws = {"cfl": rng.uniform(0.05, limits["cfl"]), "force_factor": rng.uniform(0.02, limits["force_factor"]),
              "viscous_factor": rng.uniform(0.02, limits["viscous_factor"]), "alpha": rng.uniform(0.02, 0.5),
-             "support_ratio": rng.uniform(1.5, 3.0), "max_dt": 10 ** rng.uniform(-4, -2)}
+             "support_ratio": SUPPORT_RATIOS[rng.integers(len(SUPPORT_RATIOS))], "max_dt": 10 ** rng.uniform(-4, -2)}
     keep = rng.random(len(draws)) < 0.5  # leave about half at their defaults
     return {k: float(v) for (k, v), on in zip(draws.items(), keep) if on}
 
