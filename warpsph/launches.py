@@ -275,7 +275,8 @@ class LaunchReplays:
         """``dim``: threads, or (1, block_dim) for one block of ``block_dim`` threads."""
         blocks = {"block_dim": block_dim} if block_dim else {}
         if not self.replaying or (taped and recording_tape() is not None):
-            block_size = cuda_block_dim(int(np.prod(dim))) if self.device.is_cuda else None
+            # dim is a thread count except for a one-block launch, whose block_dim ``blocks`` gives
+            block_size = cuda_block_dim(dim) if self.device.is_cuda and not block_dim else None
             extra = {"block_dim": block_size} if block_size else {}
             return functools.partial(wp.launch, kernel, dim=dim, inputs=inputs, device=self.device,
                                      record_tape=taped, **{**extra, **blocks})
