@@ -35,8 +35,8 @@ class Model:
             fluid (tank walls inward, obstacles outward; edges and corners the normalised sum of their faces'), in
             the order of boundary_positions; read by ``Numerics.wall_artificial_viscosity="normal"`` and WCSPH's
             ``wall_impact_pressure`` (required then: a Model built without them raises ValueError; otherwise zeros)
-        boundary_grid: wp.HashGrid over boundary_positions (built once; rebuilt every step where a solid moves), or
-            None
+        boundary_grid: wp.HashGrid over boundary_positions (built once; rebuilt every step where a solid moves; empty
+            where the config has walls and Nb = 0), or None where the config has none
         solids: tuple of ``warpsph.boundary.moving.SolidInfo``: the rigid bodies the wall particles belong to (the
             tank, then the obstacles in the scene's order; one solid "walls" for a Model made without them)
         boundary_solids: wp.array(int32, (Nb,)): each wall particle's solid (its index in ``solids``)
@@ -100,7 +100,7 @@ class Model:
         self.boundary_volumes = wp.array(np.asarray(boundary_volumes, np.float32), dtype=wp.float32, device=device)
         self.boundary_normals = wp.array(boundary_normals.astype(np.float32), dtype=wp.vec3, device=device)
         self.boundary_grid = None
-        if nb:
+        if nb or config.has_boundary:  # empty where the config has walls but none are here (a distributed rank's slab)
             self.boundary_grid = wp.HashGrid(*self.grid_dims, device=device)
             self.boundary_grid.build(self.boundary_positions, self.support_radius)
         if (domain is not None) != bool(config.has_domain_clamp):

@@ -223,8 +223,8 @@ class DFSPHOptions:
     #: most iterations of the constant-density solve
     max_iterations: int = 100
     #: the constant-density solve's tolerance (fraction of rho0; at most density_tolerance) while the fluid is at
-    #: rest, i.e. while no fluid particle moves relative to the others faster than twice the rest speed 0.04
-    #: sqrt(|g| h) (``REST_SPEED_FACTOR``): there the solve's own corrections are the only motion. 5e-5 keeps a 2D
+    #: rest, i.e. while the fluid's velocities span at most twice the rest speed 0.04 sqrt(|g| h)
+    #: (``REST_SPEED_FACTOR``) along every axis: there the solve's own corrections are the only motion. 5e-5 keeps a 2D
     #: resting tank within 0.05 dx and 1e-3 sqrt(g H); in 3D it makes the tank noisier. None (default):
     #: density_tolerance throughout (docs/physics.md#fluid-at-rest)
     rest_density_tolerance: float | None = None

@@ -37,4 +37,19 @@ def channel_2d() -> ws.Scene:
     return scene
 
 
+def sheared_channel_2d() -> ws.Scene:
+    """256 particles, 16 rows in a channel periodic along x, each row moving along x SHEAR_STEP faster than the one
+    below: the whole fluid's velocities spread over 15 SHEAR_STEP (0.038 m/s), more than twice the rest speed 0.04
+    sqrt(|g| h) (0.025 m/s), but the 8 rows one rank of four sees (its 4 and 2 of ghosts on either side) over at most
+    7 SHEAR_STEP (0.018 m/s): the fluid moves, while each rank's particles alone would count as at rest."""
+    scene = ws.Scene(dim=2, spacing=0.005, kinematic_viscosity=1e-6, periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.08, 0.1))
+    for row in range(16):
+        scene.add_fluid_block((0.0, 0.005 * row), (0.08, 0.005 * (row + 1)), velocity=(SHEAR_STEP * row, 0.0))
+    return scene
+
+
+#: the velocity step between neighbouring rows of ``sheared_channel_2d``, m/s
+SHEAR_STEP = 0.0025
+
 CASES = {"dam_break_2d": dam_break_2d, "dam_break_3d": dam_break_3d, "channel_2d": channel_2d}

@@ -103,6 +103,18 @@ summary = d.run(duration=0.01, fps=200.0, out=None, progress=False)
 results["dfsph_run"] = {"summary": summary["density_iterations"],
                         "done": d.solver_iterations()["density_iterations_total"] - before, "before": before}
 
+# the rest tolerance's decision (whether the fluid is at rest) is the whole fluid's: the sheared channel, whose
+# ranks each see particles moving together, is in motion on four ranks as in one process
+results["rest_decision"] = {}
+for size, numerics in ((1, {}), (1, {"rest_density_tolerance": 5e-5}), (4, {"rest_density_tolerance": 5e-5})):
+    comm = world.Split(world.Get_rank() // size, world.Get_rank())
+    d = DistributedSimulation(cases.sheared_channel_2d(), device="cpu", solver="dfsph", comm=comm, **numerics)
+    d.advance_to(0.25 * cases.DURATION)
+    key = f"{size}.{'rest' if numerics else 'moving'}"
+    results["rest_decision"][key] = {"iterations": d.solver_iterations()["density_iterations_total"],
+                                     "substeps": d.substeps}
+    comm.Free()
+
 # the CPU threads of each of the world's ranks (this node's cores shared by its ranks)
 results["cpu_threads"] = world.allgather(int(d.model.numerics.cpu_threads))
 

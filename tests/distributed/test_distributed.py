@@ -160,3 +160,15 @@ def test_a_runs_summary_counts_the_iterations_of_that_run(results):
     row = results["dfsph_run"]
     assert row["before"] > 0 and row["done"] > 0
     assert row["summary"] == row["done"]
+
+
+def test_whether_the_fluid_is_at_rest_is_decided_over_every_rank(results):
+    """rest_density_tolerance's tight solve runs only while no particle moves relative to the others: the sheared
+    channel moves as a whole though each rank's particles move together, so four ranks take the ordinary tolerance
+    as one process does (to rounding: at most one iteration a substep apart), not the tight one. Its two middle
+    ranks hold no wall particle (their slabs are far from the floor and the lid): they run with an empty wall grid."""
+    rows = results["rest_decision"]
+    moving, one, four = rows["1.moving"], rows["1.rest"], rows["4.rest"]
+    assert one == moving  # one process: in motion, the same solves as without the option
+    assert four["substeps"] == one["substeps"]
+    assert abs(four["iterations"] - one["iterations"]) <= one["substeps"], rows

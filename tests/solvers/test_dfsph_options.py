@@ -3,6 +3,7 @@ the pressure solves' wall term taken once (akinci2012), the divergence solve's t
 
 import numpy as np
 import pytest
+import warp as wp
 
 import warpsph as ws
 
@@ -120,6 +121,35 @@ def test_the_rest_tolerance_holds_while_the_fluid_rests_and_only_then(device):
         steps.append((flowing.solver_iterations()["density_iterations_total"] - before, out.velocities.numpy()))
     assert steps[0][0] == steps[1][0] > 0
     np.testing.assert_array_equal(steps[0][1], steps[1][1])
+
+
+@pytest.mark.parametrize("fluid", ("translating", "sheared"))
+def test_whether_the_fluid_rests_does_not_depend_on_the_particle_order(device, fluid):
+    """The rest tolerance's decision reads the box of the fluid's velocities: a fluid moving as one rests, one whose
+    velocities span more than twice the rest speed u_rest does not, whichever particle comes first (a decision made
+    relative to particle 0 would count the sheared fluid at rest when its middle particle came first)."""
+    from warpsph.solvers.dfsph.kernels import NO_VELOCITY_BOUND, bound_velocities, rest_limits
+    from warpsph.terms.wall_hydrostatic import REST_SPEED_FACTOR
+
+    h = 0.02
+    u_rest = REST_SPEED_FACTOR * np.sqrt(G * h)
+    along = np.array([0.0, 0.75, 1.5]) if fluid == "sheared" else np.array([0.9, 1.35, 1.8])
+    velocities = np.zeros((3, 3), np.float32)
+    velocities[:, 0] = along * 2.0 * u_rest  # sheared: spans 1.5 x 2 u_rest; translating: 0.9 x 2 u_rest
+    velocities[:, 2] = 0.3  # a common drift along z
+    gravity = wp.array([(0.0, -G, 0.0)], dtype=wp.vec3, device=device)
+    decided = set()
+    for order in ((0, 1, 2), (1, 0, 2), (2, 1, 0)):
+        bounds = wp.full(6, NO_VELOCITY_BOUND, dtype=wp.float32, device=device)
+        threshold = wp.zeros(1, dtype=wp.float32, device=device)
+        cap = wp.zeros(1, dtype=wp.int32, device=device)
+        wp.launch(bound_velocities, 3, inputs=[wp.array(velocities[list(order)], dtype=wp.vec3, device=device),
+                                               bounds], device=device)
+        wp.launch(rest_limits, 1, inputs=[bounds, gravity, h, 0.5, 0.05, 10, 400, threshold, cap], device=device)
+        decided.add((float(threshold.numpy()[0]), int(cap.numpy()[0])))
+        assert np.all(bounds.numpy() == np.float32(NO_VELOCITY_BOUND))  # emptied for the next step
+    expected = (0.5, 10) if fluid == "sheared" else (np.float32(0.05), 400)
+    assert decided == {expected}
 
 
 def test_rest_tolerance_values_are_checked():

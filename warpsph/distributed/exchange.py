@@ -170,6 +170,12 @@ class GhostExchange:
         max_speed.fill_(float(total[0]))
         max_acceleration.fill_(float(total[1]))
 
+    def float_maxima(self, values: wp.array) -> None:
+        """The float32 ``values`` ((K,)) become their elementwise maxima over the ranks (exact in any order)."""
+        local = values.numpy().astype(np.float32)
+        write(values, _comm.allreduce_max(self.comm, local))
+        self.bytes_sent += local.nbytes
+
     def residual(self, parts: wp.array) -> None:
         """The int64 partial sums ``parts`` become their sums over the ranks (exact: integer adds)."""
         local = parts.numpy().astype(np.int64)

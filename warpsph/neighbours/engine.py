@@ -103,7 +103,7 @@ def make_neighbours(fluid_grid, model, neighbour_list=None) -> Neighbours:
     device = model.device
     nb = Neighbours()
     nb.fluid_grid = fluid_grid
-    nb.wall_grid = model.boundary_grid.id if model.boundary_count else wp.uint64(0)
+    nb.wall_grid = model.boundary_grid.id if model.boundary_grid is not None else wp.uint64(0)
     nb.wall_positions = model.boundary_positions
     if neighbour_list is not None:
         nb.entries = neighbour_list.entries

@@ -540,28 +540,33 @@ def solver_condition(
         most[0] = wp.max(most[0], n)
 
 
+#: the empty velocity bounds (``bound_velocities``' starting value): below every float32
+NO_VELOCITY_BOUND = -3.0e38
+
+
 @wp.kernel
-def flag_relative_motion(
+def bound_velocities(
     velocities: wp.array(dtype=wp.vec3),  # m/s, (N,): v_n after the divergence solve
-    gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
-    h: float,  # m
-    moving: wp.array(dtype=wp.int64),  # (1,), in/out: set to 1 here, reset by rest_limits
+    bounds: wp.array(dtype=wp.float32),  # m/s, (6,), in/out: (max v_x, max v_y, max v_z, -min v_x, -min v_y, -min v_z)
 ):
-    """moving[0] = 1 if some fluid particle moves relative to particle 0 faster than twice the rest speed u_rest =
-    REST_SPEED_FACTOR sqrt(|g| h) (``warpsph.terms.wall_hydrostatic``'s: two particles each within u_rest of a
-    common velocity). Relative velocities, so a fluid at rest in a uniformly moving frame is at rest; every write
-    stores the same 1."""
+    """Widens ``bounds`` to the box of the velocities: the largest component and the largest negated component on
+    each axis. A maximum does not depend on the order of its terms, so the bounds are the same on every device, in
+    any thread order and, reduced over the ranks (``GhostExchange.float_maxima``), whatever the ranks' layout. Most
+    threads only read: one writes where its component exceeds the bound it read (a hot address serialises atomics)."""
     i = wp.tid()
-    spread = 2.0 * REST_SPEED_FACTOR * wp.sqrt(wp.length(gravity[0]) * h)
-    d = velocities[i] - velocities[0]
-    if wp.dot(d, d) > spread * spread:
-        if moving[0] == wp.int64(0):
-            moving[0] = wp.int64(1)
+    v = velocities[i]
+    for c in range(3):
+        if v[c] > bounds[c]:
+            wp.atomic_max(bounds, c, v[c])
+        if -v[c] > bounds[3 + c]:
+            wp.atomic_max(bounds, 3 + c, -v[c])
 
 
 @wp.kernel
 def rest_limits(
-    moving: wp.array(dtype=wp.int64),  # (1,), from flag_relative_motion (summed over the ranks); reset to 0 here
+    bounds: wp.array(dtype=wp.float32),  # m/s, (6,): from bound_velocities (over every rank); emptied here
+    gravity: wp.array(dtype=wp.vec3),  # (1,), m/s^2
+    h: float,  # m
     tolerance: float,  # kg/m^3, the solve's threshold in motion
     rest_tolerance: float,  # kg/m^3, at rest
     iterations: int,  # the iteration cap in motion
@@ -569,17 +574,24 @@ def rest_limits(
     threshold: wp.array(dtype=wp.float32),  # (1,), out: kg/m^3, this step's threshold
     cap: wp.array(dtype=wp.int32),  # (1,), out: this step's iteration cap
 ):
-    """The constant-density solve's threshold and iteration cap of this step: the rest values while no fluid
-    particle moves relative to particle 0 faster than twice the rest speed (``flag_relative_motion``), else the ones
-    in motion. At rest the solve's
-    own corrections, of order eta h / dt, are the only motion (docs/physics.md#fluid-at-rest)."""
-    if moving[0] == wp.int64(0):
+    """The constant-density solve's threshold and iteration cap of this step: the rest values while the fluid's
+    velocities span at most twice the rest speed u_rest = REST_SPEED_FACTOR sqrt(|g| h) on every axis
+    (``warpsph.terms.wall_hydrostatic``'s: particles each within u_rest of a common velocity), else the ones in
+    motion. Relative velocities, so a fluid at rest in a uniformly moving frame is at rest. At rest the solve's own
+    corrections, of order eta h / dt, are the only motion (docs/physics.md#fluid-at-rest)."""
+    spread = 2.0 * REST_SPEED_FACTOR * wp.sqrt(wp.length(gravity[0]) * h)
+    moving = int(0)
+    for c in range(3):
+        if bounds[c] + bounds[3 + c] > spread:
+            moving = 1
+        bounds[c] = NO_VELOCITY_BOUND
+        bounds[3 + c] = NO_VELOCITY_BOUND
+    if moving == 0:
         threshold[0] = rest_tolerance
         cap[0] = rest_iterations
     else:
         threshold[0] = tolerance
         cap[0] = iterations
-    moving[0] = wp.int64(0)
 
 
 @wp.kernel

@@ -34,8 +34,8 @@ walls are Akinci et al. 2012 particles of mass Psi_b = rho0 V_b at rest. Per ste
   8. constant-density solver (Alg. 3) on v*, warm-started: rho*_i = rho_i + dt D rho_i/Dt (Eq. 11),
      kappa_i = (1/dt^2) max(rho*_i - rho0, 0) alpha_i (Eq. 12), v* corrected as in 4 (Eq. 13), until
      mean_i max(rho*_i - rho0, 0) <= density_tolerance rho0 (and at least min_iterations; with
-     ``rest_density_tolerance``, that tolerance and ``rest_max_iterations`` while the fluid is at rest: no particle
-     moving relative to the others faster than twice the rest speed, flagged after phase 5)
+     ``rest_density_tolerance``, that tolerance and ``rest_max_iterations`` while the fluid is at rest: its velocities
+     spanning at most twice the rest speed along every axis, bounded after phase 5)
      (dt here is the solve's horizon from 6: the step before the viscous criterion and before the clipping to the
      frame's end. A step clipped short to hit a frame's end, or limited by the viscous criterion far below the
      incompressible step, removes only its share dt_step / dt of the compression instead of all of it with a
@@ -95,12 +95,13 @@ from .kernels import (
     CONDITION_THREADS,
     CORRECTION_SPLIT,
     FACTOR_SPLIT,
+    NO_VELOCITY_BOUND,
     NONPRESSURE_SPLIT,
     RESIDUAL_PARTS,
     SOURCE_SPLIT,
+    bound_velocities,
     chebyshev_stiffness,
     chebyshev_weights,
-    flag_relative_motion,
     make_correction_kernel,
     make_density_factor_kernel,
     make_drift_kernel,
@@ -219,7 +220,8 @@ class DFSPHSolver(Solver):
         # filled here, outside any graph capture, so that every captured substep finds them set
         self._fixed_limits("divergence", n.divergence_tolerance * model.rest_density, n.divergence_max_iterations)
         self._fixed_limits("density", n.density_tolerance * model.rest_density, n.max_iterations)
-        self._moving = zeros(1, wp.int64)  # 1 while some fluid particle moves (flag_relative_motion)
+        # m/s, (6,): the box of the fluid's velocities (kernels.bound_velocities), for the rest tolerance's decision
+        self._velocity_bounds = wp.full(6, NO_VELOCITY_BOUND, dtype=wp.float32, device=device)
         self._iterations = zeros(1, wp.int32)  # corrections of the solve in progress
         for name in ("density", "divergence"):
             setattr(self, f"{name}_iterations", zeros(1, wp.int32))
@@ -347,26 +349,26 @@ class DFSPHSolver(Solver):
             self._limit_values[name] = (threshold, cap)
         return arrays
 
-    def _flag_motion(self, n, velocities: wp.array, particle_count: int) -> None:
-        """With ``rest_density_tolerance``: flags whether some particle of ``velocities`` (m/s, (N,): v_n after the
-        divergence solve) moves relative to the others (``kernels.flag_relative_motion``), for ``_density_limits``."""
+    def _bound_velocities(self, n, velocities: wp.array, particle_count: int) -> None:
+        """With ``rest_density_tolerance``: widens the velocity box by ``velocities`` (m/s, (N,): v_n after the
+        divergence solve; ``kernels.bound_velocities``), from which ``_density_limits`` decides whether the fluid
+        is at rest."""
         if n.rest_density_tolerance is not None and particle_count > 0:
-            m = self.model
-            self._launches.launch(flag_relative_motion, particle_count,
-                                  [velocities, m.coefficients.gravity, m.support_radius, self._moving])
+            self._launches.launch(bound_velocities, particle_count, [velocities, self._velocity_bounds])
 
     def _density_limits(self, n) -> tuple:
         """The constant-density solve's (threshold, cap) arrays of this step: with ``rest_density_tolerance``, the
-        rest values while the fluid is at rest (``_flag_motion``, ``kernels.rest_limits``), else density_tolerance
+        rest values while the fluid is at rest (``_bound_velocities``, ``kernels.rest_limits``), else density_tolerance
         and max_iterations."""
         m = self.model
         if n.rest_density_tolerance is None:
             return self._fixed_limits("density", n.density_tolerance * m.rest_density, n.max_iterations)
         arrays = self._limits["density"]
         self._limit_values.pop("density", None)
-        if self.exchange is not None:  # moving anywhere is moving everywhere: one threshold for every rank
-            self.exchange.residual(self._moving)
-        self._launches.launch(rest_limits, 1, [self._moving, n.density_tolerance * m.rest_density,
+        if self.exchange is not None:  # the box of every rank's velocities: one decision, that of one process
+            self.exchange.float_maxima(self._velocity_bounds)
+        self._launches.launch(rest_limits, 1, [self._velocity_bounds, m.coefficients.gravity, m.support_radius,
+                                               n.density_tolerance * m.rest_density,
                                                min(n.rest_density_tolerance, n.density_tolerance) * m.rest_density,
                                                n.max_iterations, self.density_iteration_cap(n), *arrays])
         return arrays
@@ -527,7 +529,7 @@ class DFSPHSolver(Solver):
                                state_in.densities, self.walls, m.gradient_scale, m.rest_density, c.device_struct,
                                m.speed_of_sound, self.external_accelerations, self.accelerations, self.max_speed,
                                self.max_acceleration, self.fields], split=NONPRESSURE_SPLIT)
-        self._flag_motion(n, velocities, N)  # whether the fluid is at rest, for the density solve's tolerance
+        self._bound_velocities(n, velocities, N)  # whether the fluid is at rest, for the density solve's tolerance
         # 6: time step
         if clock is not None:
             if m.moving is not None:  # a moving wall's speed bounds the step as the fluid's does
