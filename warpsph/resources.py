@@ -9,7 +9,8 @@ axis at a time, and add up the bytes of the arrays that are allocated per partic
 * on the simulation's device: the two ``State``s of ``Simulation`` (56 B per fluid particle each), the walls of the
   ``Model`` (28 B per wall particle), the fluid's and the walls' ``wp.HashGrid`` (24 B per point, Warp reserves 1.5x
   the points twice over for its radix sort; 8 B per cell), the neighbour list (4 B per slot, ``neighbour_capacity``
-  slots per fluid particle, plus 20 B; a Verlet skin list the same again at its own capacity), and each solver's
+  slots per fluid particle, plus 20 B, and 12 B per wall particle where a solid moves; a Verlet skin list the same
+  again at its own capacity), and each solver's
   scratch (WCSPH: accelerations 12 B per fluid particle; DFSPH: 32 B per fluid particle; both 16 B per wall
   particle and the wall sums' 20 B (scatter), 4 B (gather) or 32-40 B (fixed point); DFSPH 12 B per list slot
   with ``gradient_cache`` and 4 B per fluid particle with ``chebyshev_spectral_radius``);
@@ -211,10 +212,11 @@ def estimate(scene, numerics, device) -> MemoryEstimate:
         dev["walls (Model)"] = 28 * nb
         dev["wall grid"] = GRID_BYTES_PER_POINT * nb + GRID_BYTES_PER_CELL * cells
     capacity = 0
+    moving_walls = bool(nb) and scene.has_moving_solids  # the list's own copy of the walls in their grid's order
     if numerics.neighbour_list:
         capacity = int(numerics.neighbour_capacity or default_capacity(ratio, dim))
         dev[f"neighbour list (neighbour_capacity = {capacity} slots per particle)"] = (
-            4 * capacity * n + 20 * n + (12 * nb if nb else 0) + cells)
+            4 * capacity * n + 20 * n + (12 * nb if moving_walls else 0) + cells)
         if numerics.neighbour_skin:  # None (unresolved, no device): no skin list
             skin = skin_list_capacity(numerics.neighbour_capacity, ratio, numerics.neighbour_skin, dim)
             dev[f"Verlet skin list ({skin} slots per particle)"] = 4 * skin * n + 20 * n

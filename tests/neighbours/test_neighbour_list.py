@@ -385,3 +385,31 @@ def test_a_gather_launch_needs_the_list(device):
     sim = scene.build(device=device, neighbour_list=False)
     with pytest.raises(ValueError, match="gather needs the neighbour list"):
         sim.solver.search.build(sim.state.positions, gather=(None, ()))
+
+
+@pytest.mark.parametrize("moving", (False, True))
+def test_the_list_reads_resting_walls_in_place(device, moving):
+    """The list scans the walls in their grid's order: where no solid moves that is the Model's own array (it sorted
+    the walls into that order), with no copy; where a solid moves, a copy gathered after each rebuild of the walls'
+    grid, which then holds the moved positions in the grid's order."""
+    scene = ws.Scene(dim=2, spacing=0.01)
+    scene.add_tank((0.0, 0.0), (0.3, 0.2))
+    scene.add_fluid_block((0.0, 0.0), (0.1, 0.1))
+    scene.add_obstacle_box((0.2, 0.0), (0.22, 0.05),
+                           motion=ws.motion.Oscillation("x", 0.02, 2.0) if moving else None)
+    sim = scene.build(device=device, neighbour_skin=0.0)
+    nl = sim.solver.search.neighbour_list
+    assert (nl.sorted_boundary_positions is sim.model.boundary_positions) == (not moving)
+    sim.advance(0.05)
+    grid = sim.model.boundary_grid
+    walls = sim.model.boundary_positions.numpy()
+    sorted_walls = nl.sorted_boundary_positions.numpy()
+    ids = wp.zeros(len(walls), dtype=wp.int32, device=sim.model.device)
+    wp.launch(_grid_point_ids, len(walls), inputs=[grid.id, ids], device=sim.model.device)
+    np.testing.assert_array_equal(sorted_walls, walls[ids.numpy()])
+
+
+@wp.kernel
+def _grid_point_ids(grid: wp.uint64, ids: wp.array(dtype=wp.int32)):
+    k = wp.tid()
+    ids[k] = wp.hash_grid_point_id(grid, k)

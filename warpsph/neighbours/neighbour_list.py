@@ -17,8 +17,11 @@ Layout (one ``NeighbourList`` per StepScratch / solver; K = capacity, N fluid pa
     overflow: wp.array(int32, (1,)): 0, or the largest fluid + wall neighbour count that did not fit K (the lists of
         that substep were cut short; the simulation's divergence guard raises ``SimulationDiverged`` naming it)
     sorted_positions: wp.array(vec3, (N,)), m: the fluid positions in the grid's cell order (the list pass's copy)
-Memory: 4 (K + 2) + 12 bytes per fluid particle; the default K is ``default_capacity`` (about 1.5 x the lattice sites
-of a ball of radius h: 52 in 3D and 20 in 2D at h = 2 dx, i.e. 228 B and 100 B per particle). A Verlet list
+    sorted_boundary_positions: wp.array(vec3, (Nb,)), m: the wall positions in their grid's order: the Model's own
+        array where the walls do not move (the Model sorts them into that order), else a copy gathered at each
+        rebuild of the walls' grid
+Memory: 4 (K + 2) + 12 bytes per fluid particle (and 12 per wall particle where walls move); the default K is
+``default_capacity`` (about 1.5 x the lattice sites of a ball of radius h: 52 in 3D and 20 in 2D at h = 2 dx, i.e. 228 B and 100 B per particle). A Verlet list
 (``Numerics.neighbour_skin``, see ``NeighbourList``) adds its skin list: 4 (K_skin + 2) + 12 bytes.
 On the CPU the (K, N) entries are a transposed view of particle-major memory (one particle's slots share cache lines);
 on CUDA they are slot-major (coalesced).
@@ -443,6 +446,11 @@ class NeighbourList:
             self.sorted_boundary_positions = wp.zeros(model.boundary_count, dtype=wp.vec3, device=device)
             wp.launch(gather_sorted_positions, dim=model.boundary_count, device=device,
                       inputs=[self._boundary_grid, model.boundary_positions, self.sorted_boundary_positions])
+            if model.moving is None and np.array_equal(self.sorted_boundary_positions.numpy(),
+                                                       model.boundary_positions.numpy()):
+                # the Model put its walls in their grid's order, so the copy is theirs: read them in place (12 B a
+                # wall particle less; the scans read the same values)
+                self.sorted_boundary_positions = model.boundary_positions
         # the list pass: on the CPU one thread per grid cell (``cell_build``: each candidate loaded once for the
         # particles of a cell), on CUDA one per particle (more threads, shorter loops), or for small scenes one per
         # row of a particle's scan (``row_build``, two launches); the lists are the same
