@@ -21,8 +21,9 @@ Layout (one ``NeighbourList`` per StepScratch / solver; K = capacity, N fluid pa
         array where the walls do not move (the Model sorts them into that order), else a copy gathered at each
         rebuild of the walls' grid
 Memory: 4 (K + 2) + 12 bytes per fluid particle (and 12 per wall particle where walls move); the default K is
-``default_capacity`` (about 1.5 x the lattice sites of a ball of radius h: 52 in 3D and 20 in 2D at h = 2 dx, i.e. 228 B and 100 B per particle). A Verlet list
-(``Numerics.neighbour_skin``, see ``NeighbourList``) adds its skin list: 4 (K_skin + 2) + 12 bytes.
+``default_capacity`` (about 1.5 x the lattice sites of a ball of radius h: 52 in 3D and 20 in 2D at h = 2 dx, i.e.
+228 B and 100 B per particle). A Verlet list (``Numerics.neighbour_skin``, see ``NeighbourList``) adds its skin list:
+4 (K_skin + 2) + 12 bytes.
 On the CPU the (K, N) entries are a transposed view of particle-major memory (one particle's slots share cache lines);
 on CUDA they are slot-major (coalesced).
 """
@@ -441,13 +442,14 @@ class NeighbourList:
         self._boundary_grid = wp.uint64(0)
         self.boundary_positions = model.boundary_positions
         self.sorted_boundary_positions = wp.zeros(0, dtype=wp.vec3, device=device)
+        # m, (Nb, 3): the walls on the host, read once here for the in-place check and the wall-cell flags
+        walls = model.boundary_positions.numpy() if cfg.has_boundary else np.zeros((0, 3), np.float32)
         if cfg.has_boundary:
             self._boundary_grid = model.boundary_grid.id
             self.sorted_boundary_positions = wp.zeros(model.boundary_count, dtype=wp.vec3, device=device)
             wp.launch(gather_sorted_positions, dim=model.boundary_count, device=device,
                       inputs=[self._boundary_grid, model.boundary_positions, self.sorted_boundary_positions])
-            if model.moving is None and np.array_equal(self.sorted_boundary_positions.numpy(),
-                                                       model.boundary_positions.numpy()):
+            if model.moving is None and np.array_equal(self.sorted_boundary_positions.numpy(), walls):
                 # the Model put its walls in their grid's order, so the copy is theirs: read them in place (12 B a
                 # wall particle less; the scans read the same values)
                 self.sorted_boundary_positions = model.boundary_positions
@@ -462,14 +464,13 @@ class NeighbourList:
             self._by_row = RowBuild(cfg, particle_count, self.support_radius + self.skin, self.support_radius, device)
         self._mark_walls = make_mark_listed_walls_kernel(cfg)
         list_radius = self.support_radius + self.skin
-        self.wall_cells = wp.array(wall_cell_flags(model.boundary_positions.numpy() if cfg.has_boundary else
-                                                   np.zeros((0, 3)), self.support_radius, self.grid_dims,
-                                                   list_radius), dtype=wp.uint8, device=device)
+        self.wall_cells = wp.array(wall_cell_flags(walls, self.support_radius, self.grid_dims, list_radius),
+                                   dtype=wp.uint8, device=device)
         self._moving = model.moving if cfg.has_boundary else None
         if self._moving is not None:  # the static walls' flags, once; the moving ones' at every refresh_walls
             cells = len(self.wall_cells)
             self._static_wall_cells = wp.array(
-                wall_cell_flags(model.boundary_positions.numpy()[self._moving.static], self.support_radius,
+                wall_cell_flags(walls[self._moving.static], self.support_radius,
                                 self.grid_dims, list_radius), dtype=wp.uint8, device=device)
             self._cell_scratch = (wp.zeros(cells, dtype=wp.uint8, device=device),
                                   wp.zeros(cells, dtype=wp.uint8, device=device))
