@@ -22,7 +22,12 @@ import warpsph as ws
 from warpsph.cli import main
 from warpsph.cli.bench import dam_break_scene
 from warpsph.neighbours.cell_build import make_cell_build_kernel
-from warpsph.neighbours.neighbour_list import default_capacity, make_build_kernel, squared_radius_limit
+from warpsph.neighbours.neighbour_list import (
+    default_capacity,
+    gather_sorted_positions,
+    make_build_kernel,
+    squared_radius_limit,
+)
 from warpsph.neighbours.periodic import image_shifts
 from warpsph.neighbours.row_build import RowBuild
 
@@ -401,15 +406,8 @@ def test_the_list_reads_resting_walls_in_place(device, moving):
     nl = sim.solver.search.neighbour_list
     assert (nl.sorted_boundary_positions is sim.model.boundary_positions) == (not moving)
     sim.advance(0.05)
-    grid = sim.model.boundary_grid
-    walls = sim.model.boundary_positions.numpy()
-    sorted_walls = nl.sorted_boundary_positions.numpy()
-    ids = wp.zeros(len(walls), dtype=wp.int32, device=sim.model.device)
-    wp.launch(_grid_point_ids, len(walls), inputs=[grid.id, ids], device=sim.model.device)
-    np.testing.assert_array_equal(sorted_walls, walls[ids.numpy()])
-
-
-@wp.kernel
-def _grid_point_ids(grid: wp.uint64, ids: wp.array(dtype=wp.int32)):
-    k = wp.tid()
-    ids[k] = wp.hash_grid_point_id(grid, k)
+    walls = sim.model.boundary_positions
+    in_grid_order = wp.zeros_like(walls)
+    wp.launch(gather_sorted_positions, len(walls), inputs=[sim.model.boundary_grid.id, walls, in_grid_order],
+              device=sim.model.device)
+    np.testing.assert_array_equal(nl.sorted_boundary_positions.numpy(), in_grid_order.numpy())
