@@ -67,3 +67,37 @@ def test_import_warpsph_does_not_import_mpi4py():
     code = "import sys, warpsph, warpsph.distributed; print('mpi4py' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().endswith("False")
+
+
+@pytest.mark.parametrize("solver", ["wcsph", "dfsph"])
+def test_a_slab_without_wall_particles_steps(device, solver):
+    """A rank's local Model keeps the scene's wall kernels; where its slab holds no wall particle (the middle of a
+    tall channel) it gets an empty wall grid, and its solver builds and steps the fluid as without walls nearby."""
+    import warp as wp
+
+    import warpsph as ws
+    from warpsph.model import Model
+    from warpsph.solvers import solver_class
+
+    scene = ws.Scene(dim=2, spacing=0.01, periodic=("x",))
+    scene.add_tank((0.0, 0.0), (0.1, 0.4))
+    scene.add_fluid_block((0.0, 0.1), (0.1, 0.2))  # floating: its own accelerations, no walls near
+    sim = scene.build(device=device, solver=solver)
+    full = sim.model
+    assert full.config.has_boundary and full.boundary_count > 0
+    none = np.zeros(full.boundary_count, bool)  # the slab keeps none of the walls
+    walls = full.boundary_positions.numpy()[none]
+    domain = (tuple(full.domain_lower), tuple(full.domain_upper))
+    local = Model(dim=full.dim, spacing=full.spacing, support_radius=full.support_radius,
+                  rest_density=full.rest_density, speed_of_sound=full.speed_of_sound,
+                  particle_volume=full.particle_volume, gradient_scale=full.gradient_scale, numerics=full.numerics,
+                  config=full.config, coefficients=full.coefficients, boundary_positions=walls,
+                  boundary_volumes=full.boundary_volumes.numpy()[none],
+                  boundary_normals=full.boundary_normals.numpy()[none], domain=domain, grid_dims=full.grid_dims,
+                  device=full.device, solids=full.solids, boundary_solids=full.boundary_solids.numpy()[none])
+    assert local.boundary_count == 0 and local.boundary_grid is not None
+    a = sim.state  # the fluid lies 0.1 m from the floor and 0.2 m from the lid: no wall within reach
+    b = a.clone()
+    solver_class(solver)(local, a.particle_count).step(a, b, wp.array([1e-4], dtype=wp.float32, device=full.device))
+    moved = b.positions.numpy() - a.positions.numpy()
+    assert np.all(np.isfinite(moved)) and np.abs(moved).max() < full.spacing
